@@ -44,7 +44,8 @@ def _parse_angles(text: str | None, robot: Robot) -> np.ndarray:
         raise ConfigError(f"--q {text!r}: give {robot.n} comma-separated angles in degrees") from e
     if len(degrees) != robot.n or not np.all(np.isfinite(degrees)):
         raise ConfigError(f"--q {text!r}: give {robot.n} finite comma-separated angles in degrees")
-    return np.radians(degrees)
+    q: np.ndarray = np.radians(degrees)
+    return q
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
