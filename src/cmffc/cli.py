@@ -37,7 +37,8 @@ def _parse_angles(text: str | None, robot: Robot) -> np.ndarray:
             from cmffc.robots.puma560 import QN
 
             return np.array(QN)
-        return 0.5 * (robot.lower_limits + robot.upper_limits)
+        middle: np.ndarray = 0.5 * (robot.lower_limits + robot.upper_limits)
+        return middle
     try:
         degrees = [float(v) for v in text.split(",")]
     except ValueError as e:
