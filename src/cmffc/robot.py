@@ -307,6 +307,16 @@ class Robot:
         acc = pin.getFrameClassicalAcceleration(self.model, self.data, self._fid, _LWA)
         return np.array(acc.vector)
 
+    def tool_point_motion(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tool point position [m] and linear velocity [m/s] in the base frame, (3,) each.
+
+        One kinematic pass; no argument checks (it is the plant's hot path).
+        """
+        pin.forwardKinematics(self.model, self.data, q, qd)
+        placement = pin.updateFramePlacement(self.model, self.data, self._fid)
+        velocity = pin.getFrameVelocity(self.model, self.data, self._fid, _LWA)
+        return np.array(placement.translation), np.array(velocity.linear)
+
     def inertia(self, q: npt.ArrayLike) -> np.ndarray:
         """Joint-space inertia M(q), n×n, motor armature included."""
         q = self._vec(q, "q")

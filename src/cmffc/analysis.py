@@ -1,0 +1,83 @@
+"""Metrics of a force response: what the paper's figures show, as numbers."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from cmffc.results import SimulationResult
+
+__all__ = ["Summary", "summarise"]
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Numbers that characterise one contact-force response.
+
+    Attributes:
+        contact_time: first sample with contact force > 0 [s] (NaN if never).
+        peak_force: largest contact force [N].
+        overshoot_percent: (peak − Fd)/Fd·100, ≥ 0.
+        settling_time: time after contact until the force stays within ±2 % of Fd [s]
+            (NaN if it never settles).
+        contact_losses: times the force drops to zero after the first contact.
+        steady_state_error: mean force over the last 0.5 s minus Fd [N].
+        late_peak_to_peak: peak-to-peak force over the last 2 s [N] ("slack oscillation").
+        oscillations: sign changes of (F − Fd) after contact, halved (≈ oscillation count).
+        damping_min: smallest desired damping in x in contact [N·s/m].
+        damping_max: largest desired damping in x in contact [N·s/m].
+    """
+
+    contact_time: float
+    peak_force: float
+    overshoot_percent: float
+    settling_time: float
+    contact_losses: int
+    steady_state_error: float
+    late_peak_to_peak: float
+    oscillations: float
+    damping_min: float
+    damping_max: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """The metrics by name."""
+        return asdict(self)
+
+
+def summarise(result: SimulationResult, desired_force: float) -> Summary:
+    """Metrics of ``result``'s contact force against the desired force [N]."""
+    t, f = result.t, result.force_x
+    touching = np.flatnonzero(f > 0.0)
+    if touching.size == 0:
+        nan = float("nan")
+        return Summary(nan, 0.0, 0.0, nan, 0, float(-desired_force), 0.0, 0.0, nan, nan)
+    first = int(touching[0])
+    after = f[first:]
+    in_contact = after > 0.0
+    losses = int(np.sum(in_contact[:-1] & ~in_contact[1:]))
+    outside = np.flatnonzero(np.abs(after - desired_force) > 0.02 * desired_force)
+    if outside.size == 0:
+        settling = 0.0
+    elif outside[-1] == after.size - 1:
+        settling = float("nan")
+    else:
+        settling = float(t[first + outside[-1] + 1] - t[first])
+    peak = float(f.max())
+    error = after - desired_force
+    crossings = int(np.sum(np.signbit(error[:-1]) != np.signbit(error[1:])))
+    contact_modes = result.mode != "approach"
+    damping = result.damping_x[contact_modes] if np.any(contact_modes) else result.damping_x
+    return Summary(
+        contact_time=float(t[first]),
+        peak_force=peak,
+        overshoot_percent=max(0.0, (peak - desired_force) / desired_force * 100.0),
+        settling_time=settling,
+        contact_losses=losses,
+        steady_state_error=float(np.mean(f[t >= t[-1] - 0.5]) - desired_force),
+        late_peak_to_peak=float(np.ptp(f[t >= t[-1] - 2.0])),
+        oscillations=crossings / 2.0,
+        damping_min=float(np.min(damping)),
+        damping_max=float(np.max(damping)),
+    )

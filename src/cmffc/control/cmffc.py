@@ -1,0 +1,212 @@
+r"""Position-based compliance model following force control (CMFFC), Eqs. (3)–(7), (9), (10), (19).
+
+The compliance model :math:`B_d\dot X + K_d X = u`, :math:`X = x - x_d`,
+:math:`u = SF + (I-S)K_f(F - F_d)` (Eq. 3, whose printed ":math:`X = AX + Bu`" lacks the
+dot on the left), is discretised exactly for ``u`` held over a sample (Eq. 5):
+
+.. math:: X(k) = e^{-B_d^{-1}K_d\Delta t}X(k-1) - (e^{-B_d^{-1}K_d\Delta t} - I)K_d^{-1}u(k)
+
+which gives the position command of Eq. (6). Misprints resolved here:
+
+* Eq. (19) drops the :math:`K_d^{-1}` of Eq. (6); it is restored (Eq. 19 is Eq. 6 with
+  :math:`\tilde B_d`, and without :math:`K_d^{-1}` its units would not even match).
+* Eq. (7) prints :math:`e^{+(B_d^{-1}K_d)\Delta t}`; the exponent is negative as in Eq. (6)
+  (with a positive exponent the command would grow without bound).
+
+Since :math:`B_d` and :math:`K_d` are diagonal, the matrix exponential is the element-wise
+exponential of the diagonal; the tests check it against ``scipy.linalg.expm``.
+The command's velocity and acceleration are the backward differences of Eqs. (9), (10).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from cmffc.control.damping import CriticalDamping
+from cmffc.control.supervisor import APPROACH, Phase, Supervisor
+from cmffc.control.types import Command, JointReference, Sample
+from cmffc.exceptions import ConfigError
+from cmffc.robot import Robot
+from cmffc.servo import cartesian_error, positive_gains
+from cmffc.trajectory import CartesianReference
+
+__all__ = ["CartesianCmffc", "JointCmffc", "compliance_step", "discretise"]
+
+
+def discretise(
+    damping: np.ndarray, stiffness: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Exact zero-order-hold discretisation of the diagonal model :math:`B_d\dot X + K_d X = u`.
+
+    Args:
+        damping: diagonal of :math:`B_d` [N·s/m], > 0.
+        stiffness: diagonal of :math:`K_d` [N/m], > 0.
+        dt: sampling time [s].
+
+    Returns:
+        ``(phi, gamma)`` with :math:`X(k) = \phi X(k-1) + \gamma u(k)`:
+        :math:`\phi = e^{-K_d\Delta t/B_d}` and :math:`\gamma = (1-\phi)/K_d` [m/N].
+    """
+    phi = np.exp(-stiffness / damping * dt)
+    return phi, (1.0 - phi) / stiffness
+
+
+def compliance_step(
+    previous: np.ndarray, u: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, dt: float
+) -> np.ndarray:
+    """One step of Eq. (5): X(k) from X(k-1) and the input u(k) held over the sample."""
+    phi, gamma = discretise(damping, stiffness, dt)
+    result: np.ndarray = phi * previous + gamma * u
+    return result
+
+
+class _CmffcBase:
+    """Shared parts of the two CMFFC forms: parameters, damping policy, model input u."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        supervisor: Supervisor,
+        *,
+        stiffness: npt.ArrayLike,
+        damping: npt.ArrayLike,
+        force_gain: npt.ArrayLike,
+        dt: float,
+        critical: CriticalDamping | None = None,
+    ) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ConfigError(f"dt = {dt!r} s; the sampling time must be finite and > 0")
+        self.robot = robot
+        self.supervisor = supervisor
+        self.stiffness = positive_gains(stiffness, 6, "desired stiffness Kd")
+        self.damping = positive_gains(damping, 6, "desired damping Bd")
+        self.force_gain = positive_gains(force_gain, 6, "force gain Kf")
+        self.dt = float(dt)
+        self.critical = critical
+        if critical is not None and critical.law != "cmffc":
+            raise ConfigError("CMFFC uses the critical damping of Eq. (18): law='cmffc'")
+
+    def _damping(self, phase: Phase, q: np.ndarray) -> np.ndarray:
+        if self.critical is None or phase.mode == APPROACH:
+            return self.damping
+        mx = self.robot.cartesian_inertia(q)
+        return self.critical.apply(
+            self.damping, np.diag(mx).copy(), self.stiffness, self.force_gain, phase.selection
+        )
+
+    def _model_input(self, phase: Phase, wrench: np.ndarray) -> np.ndarray:
+        s = phase.selection
+        u: np.ndarray = s * wrench + (1.0 - s) * self.force_gain * (
+            wrench - self.supervisor.desired_wrench
+        )
+        return u
+
+
+class CartesianCmffc(_CmffcBase):
+    r"""CMFFC in Cartesian space, Eq. (6) (Eq. 19 with critical damping), for a Cartesian servo.
+
+    Each :meth:`step` turns one force sample into a Cartesian position command with the
+    finite-difference velocity and acceleration of Eqs. (9)–(10). Orientation is handled
+    as a rotation-vector offset :math:`X_\omega = \log(R R_d^T)` of the command from the
+    desired orientation.
+
+    Args:
+        robot: the arm (for the Cartesian inertia of the critical damping).
+        supervisor: mode, selection matrix and desired pose.
+        stiffness: :math:`K_d` per axis [N/m; N·m/rad], > 0.
+        damping: :math:`B_d` per axis [N·s/m; N·m·s/rad], > 0 (constant damping).
+        force_gain: :math:`K_f` per axis, > 0.
+        dt: sampling time Δt [s].
+        critical: pose-following critical damping (Eq. 18), or None for constant damping.
+    """
+
+    def reset(self, sample: Sample) -> None:
+        """Start from rest at the supervisor's initial desired pose."""
+        self.supervisor.reset()
+        ref = self.supervisor.approach(sample.t)
+        self._position = ref.position.copy()
+        self._rotation = ref.rotation.copy()
+        self._desired = ref
+        self._velocity = np.zeros(6)
+
+    def step(self, sample: Sample) -> Command:
+        """The position command for one sample (Eqs. 6, 9, 10)."""
+        phase = self.supervisor.update(sample.t, sample.wrench)
+        damping = self._damping(phase, sample.q)
+        u = self._model_input(phase, sample.wrench)
+        previous = np.empty(6)
+        previous[:3] = self._position - self._desired.position
+        previous[3:] = pin.log3(self._rotation @ self._desired.rotation.T)
+        offset = compliance_step(previous, u, damping, self.stiffness, self.dt)
+        desired = phase.desired
+        position = desired.position + offset[:3]
+        rotation = pin.exp3(offset[3:]) @ desired.rotation
+        velocity = cartesian_error(position, rotation, self._pose(self._position, self._rotation))
+        velocity /= self.dt
+        acceleration = (velocity - self._velocity) / self.dt
+        self._position, self._rotation, self._desired = position, rotation, desired
+        self._velocity = velocity
+        return Command(
+            mode=phase.mode,
+            damping=damping,
+            selection=phase.selection,
+            desired_position=phase.desired.position,
+            cartesian=CartesianReference(position, rotation, velocity, acceleration),
+        )
+
+    @staticmethod
+    def _pose(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        pose = np.eye(4)
+        pose[:3, :3] = rotation
+        pose[:3, 3] = position
+        return pose
+
+
+class JointCmffc(_CmffcBase):
+    r"""CMFFC in joint space, Eq. (7) (exponent sign fixed), for a joint servo.
+
+    .. math:: \theta(k) = \theta_d(k) + J^{-1}e^{-B_d^{-1}K_d\Delta t}J\{\theta(k-1)
+              - \theta_d(k-1)\} - J^{-1}\{e^{-B_d^{-1}K_d\Delta t} - I\}K_d^{-1}u(k)
+
+    with J at the measured pose. The desired joint angles :math:`\theta_d(k)` follow the
+    supervisor's desired pose by one closed-loop inverse-kinematics step per sample. The
+    arguments are those of :class:`CartesianCmffc`.
+    """
+
+    def reset(self, sample: Sample) -> None:
+        """Start from rest at the measured joint angles."""
+        self.supervisor.reset()
+        self._theta = sample.q.copy()
+        self._theta_d = sample.q.copy()
+        self._velocity = np.zeros(self.robot.n)
+
+    def _track_desired(self, desired: CartesianReference) -> np.ndarray:
+        pose = self.robot.pose(self._theta_d)
+        err = cartesian_error(desired.position, desired.rotation, pose)
+        theta_d: np.ndarray = self._theta_d + np.linalg.solve(
+            self.robot.jacobian(self._theta_d), err
+        )
+        return theta_d
+
+    def step(self, sample: Sample) -> Command:
+        """The joint position command for one sample (Eqs. 7, 9, 10 in joint space)."""
+        phase = self.supervisor.update(sample.t, sample.wrench)
+        damping = self._damping(phase, sample.q)
+        u = self._model_input(phase, sample.wrench)
+        theta_d = self._track_desired(phase.desired)
+        jac = self.robot.jacobian(sample.q)
+        offset = compliance_step(jac @ (self._theta - self._theta_d), u, damping,
+                                 self.stiffness, self.dt)  # fmt: skip
+        theta = theta_d + np.linalg.solve(jac, offset)
+        velocity = (theta - self._theta) / self.dt
+        acceleration = (velocity - self._velocity) / self.dt
+        self._theta, self._theta_d, self._velocity = theta, theta_d, velocity
+        return Command(
+            mode=phase.mode,
+            damping=damping,
+            selection=phase.selection,
+            desired_position=phase.desired.position,
+            joint=JointReference(theta, velocity, acceleration),
+        )

@@ -1,0 +1,88 @@
+r"""Torque-based hybrid compliance/force control (HCC), Eqs. (11) and (16).
+
+.. math:: \tau = J^T[B_d(\dot x_d - \dot x) + SK_d(x_d - x) + (I-S)\{K_f(F - F_d) - F\}]
+          + H - MJ^{-1}\dot J\dot\theta + G \qquad (11)
+
+Eq. (16) is Eq. (11) with :math:`\tilde B_d` of Eq. (15); it is printed without the ``+``
+between the damping and the stiffness terms, a misprint restored here. With the exact
+model the closed loop is Eq. (13):
+:math:`M_x\ddot x + B_d(\dot x - \dot x_d) + SK_d(x - x_d) = SF + (I-S)K_f(F - F_d)`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from cmffc.control.damping import CriticalDamping
+from cmffc.control.supervisor import APPROACH, Supervisor
+from cmffc.control.types import Command, Sample
+from cmffc.exceptions import ConfigError
+from cmffc.robot import Robot
+from cmffc.servo import cartesian_error, positive_gains
+
+__all__ = ["Hcc"]
+
+
+class Hcc:
+    """Torque-based HCC (Eq. 11; Eq. 16 with critical damping from Eq. 15).
+
+    Args:
+        robot: the arm.
+        supervisor: mode, selection matrix and desired pose.
+        stiffness: :math:`K_d` per axis [N/m; N·m/rad], > 0.
+        damping: :math:`B_d` per axis [N·s/m; N·m·s/rad], > 0.
+        force_gain: :math:`K_f` per axis, > 0.
+        critical: pose-following critical damping (Eq. 15), or None for constant damping.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        supervisor: Supervisor,
+        *,
+        stiffness: npt.ArrayLike,
+        damping: npt.ArrayLike,
+        force_gain: npt.ArrayLike,
+        critical: CriticalDamping | None = None,
+    ) -> None:
+        if critical is not None and critical.law != "hcc":
+            raise ConfigError("HCC uses the critical damping of Eq. (15): law='hcc'")
+        self.robot = robot
+        self.supervisor = supervisor
+        self.stiffness = positive_gains(stiffness, 6, "desired stiffness Kd")
+        self.damping = positive_gains(damping, 6, "desired damping Bd")
+        self.force_gain = positive_gains(force_gain, 6, "force gain Kf")
+        self.critical = critical
+
+    def reset(self, sample: Sample) -> None:
+        """Start again in the approach mode."""
+        del sample
+        self.supervisor.reset()
+
+    def step(self, sample: Sample) -> Command:
+        """The joint torques for one sample."""
+        phase = self.supervisor.update(sample.t, sample.wrench)
+        state = self.robot.state(sample.q, sample.qd)
+        damping = self.damping
+        if self.critical is not None and phase.mode != APPROACH:
+            mx = np.diag(state.cartesian_inertia).copy()
+            damping = self.critical.apply(
+                damping, mx, self.stiffness, self.force_gain, phase.selection
+            )
+        s, force = phase.selection, sample.wrench
+        desired = phase.desired
+        wrench = (
+            damping * (desired.velocity - state.jacobian @ state.qd)
+            + s * self.stiffness * cartesian_error(desired.position, desired.rotation, state.pose)
+            + (1.0 - s) * (self.force_gain * (force - self.supervisor.desired_wrench) - force)
+        )
+        bias = np.linalg.solve(state.jacobian, state.jacobian_dot_qdot)
+        tau = state.jacobian.T @ wrench + state.coriolis - state.inertia @ bias + state.gravity
+        return Command(
+            mode=phase.mode,
+            damping=damping,
+            selection=s,
+            desired_position=desired.position,
+            torque=tau,
+        )

@@ -1,0 +1,200 @@
+"""The supervisor of section 4: approach → (compliance →) force, with bumpless switches.
+
+Modes (section 4.1 and 4.2 of the paper):
+
+* ``approach``: trajectory tracking, S = I, the desired position follows the approach.
+* ``compliance`` (CMFFC only): from the first contact, S = I and the desired position still
+  follows the approach, so the compliance model absorbs the shock, until the contact force
+  exceeds ``switch_ratio`` (80 %) of the desired force.
+* ``force``: S = 0 on the force axes, and the desired position becomes the balanced
+  position (:meth:`cmffc.environment.Plane.balanced_position`). HCC enters it at contact.
+
+A switch to force mode is bumpless: over a transition time T the selection weights S move
+from 1 to 0 along a quintic smoothstep, and the desired position moves from the approach's
+current position, velocity and acceleration to rest at the balanced position along a
+quintic (matching position, velocity and acceleration at both ends). The position command
+and its finite-difference velocity and acceleration thus stay continuous. By default T is
+chosen so that the approach speed is shed over the remaining gap without overshooting
+the balanced position (T = 2·gap/speed, for which the quintic is monotone), clipped to
+[``min_switch_time``, ``max_switch_time``]; a fixed ``switch_time`` may be given instead,
+and ``switch_time = 0`` is the paper's instantaneous switch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmffc.environment import Plane
+from cmffc.exceptions import ConfigError
+from cmffc.trajectory import Approach414, CartesianReference
+
+__all__ = ["Phase", "Supervisor"]
+
+APPROACH, COMPLIANCE, FORCE = "approach", "compliance", "force"
+
+
+@dataclass(frozen=True)
+class Phase:
+    """The supervisor's output at one sample.
+
+    Attributes:
+        mode: ``"approach"``, ``"compliance"`` or ``"force"``.
+        selection: S per Cartesian axis, in [0, 1] (1 compliance, 0 force), (6,).
+        desired: the desired pose with velocity and acceleration.
+    """
+
+    mode: str
+    selection: np.ndarray
+    desired: CartesianReference
+
+
+def _smoothstep(r: float) -> float:
+    """Quintic smoothstep 10r³-15r⁴+6r⁵, clipped to [0, 1]."""
+    if r >= 1.0:
+        return 1.0
+    if r <= 0.0:
+        return 0.0
+    return r**3 * (10.0 - 15.0 * r + 6.0 * r**2)
+
+
+class Supervisor:
+    """Chooses the mode, the selection matrix S and the desired pose each sample.
+
+    Args:
+        approach: the reference motion until the force mode.
+        plane: the object (its normal and stiffness give the balanced position).
+        desired_force: magnitude of the desired contact force [N], > 0 (the paper: 1).
+        force_axes: Cartesian axes put under force control (the paper: x only, ``(0,)``).
+        compliance_phase: pass through the compliance mode (CMFFC) or go straight to force
+            control at contact (HCC, section 4.1).
+        contact_threshold: contact-force magnitude [N] that counts as contact, > 0.
+        switch_ratio: fraction of the desired force that ends the compliance mode (0.8).
+        switch_time: fixed duration of the switch [s], ≥ 0; None chooses it (see above).
+        min_switch_time: shortest chosen switch [s], > 0.
+        max_switch_time: longest chosen switch [s], ≥ ``min_switch_time``.
+    """
+
+    def __init__(
+        self,
+        approach: Approach414,
+        plane: Plane,
+        desired_force: float,
+        *,
+        force_axes: tuple[int, ...] = (0,),
+        compliance_phase: bool = True,
+        contact_threshold: float = 0.05,
+        switch_ratio: float = 0.8,
+        switch_time: float | None = None,
+        min_switch_time: float = 0.02,
+        max_switch_time: float = 0.5,
+    ) -> None:
+        if not (np.isfinite(desired_force) and desired_force > 0):
+            raise ConfigError(f"desired_force = {desired_force!r} N; it must be finite and > 0")
+        if not (np.isfinite(contact_threshold) and 0 < contact_threshold < desired_force):
+            raise ConfigError(
+                f"contact_threshold = {contact_threshold!r} N; it must be > 0 and below the "
+                f"desired force {desired_force} N"
+            )
+        if not (0.0 < switch_ratio <= 1.0):
+            raise ConfigError(f"switch_ratio = {switch_ratio!r}; it must be in (0, 1]")
+        if switch_time is not None and not (np.isfinite(switch_time) and switch_time >= 0):
+            raise ConfigError(f"switch_time = {switch_time!r} s; it must be finite and >= 0")
+        if not (np.isfinite(min_switch_time) and 0 < min_switch_time <= max_switch_time):
+            raise ConfigError(
+                f"min_switch_time = {min_switch_time!r} s, max_switch_time = "
+                f"{max_switch_time!r} s; they must satisfy 0 < min <= max"
+            )
+        if not force_axes or any(a not in range(6) for a in force_axes):
+            raise ConfigError(f"force_axes = {force_axes!r}; give axes among 0..5")
+        self.approach = approach
+        self.plane = plane
+        self.desired_force = float(desired_force)
+        self.force_axes = tuple(force_axes)
+        self.compliance_phase = compliance_phase
+        self.contact_threshold = float(contact_threshold)
+        self.switch_ratio = float(switch_ratio)
+        self.switch_time = switch_time
+        self.min_switch_time = float(min_switch_time)
+        self.max_switch_time = float(max_switch_time)
+        #: desired wrench on the tool (force; moment) [N; N·m]: Fd along the plane normal
+        self.desired_wrench = np.zeros(6)
+        self.desired_wrench[:3] = self.desired_force * plane.normal
+        self._force_mask = np.zeros(6, dtype=bool)
+        self._force_mask[list(self.force_axes)] = True
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again in the approach mode."""
+        self.mode = APPROACH
+        self.contact_time: float | None = None
+        self.switch_start: float | None = None
+        self.transition_time = 0.0
+        self._from: CartesianReference | None = None
+        self._balanced = np.zeros(3)
+
+    def contact_force(self, wrench: np.ndarray) -> float:
+        """Measured contact-force magnitude along the plane normal [N]."""
+        return float(wrench[:3] @ self.plane.normal)
+
+    def update(self, t: float, wrench: np.ndarray) -> Phase:
+        """Advance the mode with the measured wrench on the tool at time ``t`` [s]."""
+        force = self.contact_force(wrench)
+        if self.mode == APPROACH and force > self.contact_threshold:
+            self.contact_time = t
+            self.mode = COMPLIANCE
+            if not self.compliance_phase:
+                self._enter_force(t)
+        elif self.mode == COMPLIANCE and force > self.switch_ratio * self.desired_force:
+            self._enter_force(t)
+        return self._phase(t)
+
+    def _enter_force(self, t: float) -> None:
+        self.mode = FORCE
+        self.switch_start = t
+        ref = self.approach(t)
+        self._from = ref
+        self._balanced = self.plane.balanced_position(ref.position, self.desired_force)
+        if self.switch_time is not None:
+            self.transition_time = self.switch_time
+            return
+        inward = -self.plane.normal
+        gap = float(inward @ (self._balanced - ref.position))
+        speed = float(inward @ ref.velocity[:3])
+        wanted = 2.0 * gap / speed if gap > 0.0 and speed > 0.0 else 0.0
+        self.transition_time = float(np.clip(wanted, self.min_switch_time, self.max_switch_time))
+
+    def _phase(self, t: float) -> Phase:
+        selection = np.ones(6)
+        start = self._from
+        if start is None or self.switch_start is None:  # not in force mode yet
+            return Phase(self.mode, selection, self.approach(t))
+        duration = self.transition_time
+        r = (t - self.switch_start) / duration if duration > 0.0 else 1.0
+        selection[self._force_mask] = 1.0 - _smoothstep(r)
+        position, velocity, acceleration = _quintic_to_rest(
+            start.position, start.velocity[:3], start.acceleration[:3], self._balanced,
+            duration, r
+        )  # fmt: skip
+        vel = np.zeros(6)
+        acc = np.zeros(6)
+        vel[:3], acc[:3] = velocity, acceleration
+        return Phase(FORCE, selection, CartesianReference(position, start.rotation, vel, acc))
+
+
+def _quintic_to_rest(
+    x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, x1: np.ndarray, duration: float, r: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic from (x0, v0, a0) to rest at x1 over ``duration`` [s], at phase r in [0, 1]."""
+    if r >= 1.0 or duration <= 0.0:
+        return x1.copy(), np.zeros(3), np.zeros(3)
+    T = duration
+    h, vt, at = x1 - x0, v0 * T, a0 * T * T
+    c3 = 10.0 * h - 6.0 * vt - 1.5 * at
+    c4 = -15.0 * h + 8.0 * vt + 1.5 * at
+    c5 = 6.0 * h - 3.0 * vt - 0.5 * at
+    position = x0 + r * (vt + r * (0.5 * at + r * (c3 + r * (c4 + r * c5))))
+    velocity = (vt + r * (at + r * (3.0 * c3 + r * (4.0 * c4 + r * 5.0 * c5)))) / T
+    acceleration = (at + r * (6.0 * c3 + r * (12.0 * c4 + r * 20.0 * c5))) / (T * T)
+    return position, velocity, acceleration

@@ -1,0 +1,60 @@
+"""The small typed values that pass between sensor, controller, servo and plant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from cmffc.trajectory import CartesianReference
+
+__all__ = ["Command", "JointReference", "Sample"]
+
+
+class Sample(NamedTuple):
+    """What a controller reads at one sampling instant.
+
+    Attributes:
+        t: time [s].
+        q: measured joint angles [rad], (n,).
+        qd: measured joint velocities [rad/s], (n,).
+        wrench: measured wrench acting on the tool (force [N]; moment [N·m]), base frame.
+    """
+
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    wrench: np.ndarray
+
+
+@dataclass(frozen=True)
+class JointReference:
+    """A joint-space reference: angles [rad], velocities [rad/s], accelerations [rad/s²]."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+@dataclass(frozen=True)
+class Command:
+    """What a controller outputs at one sample; exactly one of the first three is set.
+
+    Attributes:
+        cartesian: a Cartesian position command for a Cartesian servo (Eq. 6 → Eq. 8).
+        joint: a joint position command for a joint servo (Eq. 7 → computed torque).
+        torque: joint torques [N·m] for a torque-controlled robot (Eq. 11/16).
+        mode: the supervisor's mode: ``"approach"``, ``"compliance"`` or ``"force"``.
+        damping: desired damping in use per Cartesian axis [N·s/m; N·m·s/rad], (6,).
+        selection: the selection weights S in use per axis (1 compliance, 0 force), (6,).
+        desired_position: the supervisor's desired tool position x_d [m], (3,).
+    """
+
+    mode: str
+    damping: np.ndarray
+    selection: np.ndarray
+    desired_position: np.ndarray
+    cartesian: CartesianReference | None = None
+    joint: JointReference | None = None
+    torque: np.ndarray | None = None

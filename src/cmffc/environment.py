@@ -1,0 +1,90 @@
+r"""Contact models: the spring–damper object of Eq. (12), generalised to a plane.
+
+Sign convention (used everywhere in cmffc): ``F`` is the force acting **on the end
+effector**, base frame. For the paper's object, touched from the minus side of x,
+
+.. math:: F = -B_m \dot x - K_m (x - x_m),\quad x \ge x_m \qquad (12)
+
+so ``F`` points along -x while pressing. A plane with outward unit normal ``n`` (pointing
+out of the object, towards the tool) and penetration :math:`\delta = n\cdot(p_m - p) \ge 0`
+gives the force :math:`F = n\,\max(0,\ K_m\delta + B_m\dot\delta)` on the tool: Eq. (12)
+for ``n = -x``, and it pushes, never pulls (the damper cannot hold the tool back while it
+separates). The contact-force magnitude reported to users is that max(...) ≥ 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cmffc.exceptions import ConfigError
+
+__all__ = ["Plane"]
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A flat spring–damper object (Eq. 12) occupying the half-space behind a plane.
+
+    Args:
+        point: a point of the undeformed surface, base frame [m] (the paper's :math:`x_m`).
+        normal: outward normal, pointing from the object towards the tool (normalised here).
+        stiffness: :math:`K_m` [N/m], > 0.
+        damping: :math:`B_m` [N·s/m], ≥ 0.
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    stiffness: float
+    damping: float
+
+    def __init__(
+        self, point: npt.ArrayLike, normal: npt.ArrayLike, stiffness: float, damping: float
+    ) -> None:
+        p = np.asarray(point, dtype=float)
+        n = np.asarray(normal, dtype=float)
+        length = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ConfigError(f"plane point must be 3 finite numbers [m], got {point!r}")
+        if not (np.isfinite(length) and length > 1e-12):
+            raise ConfigError(f"plane normal must be a non-zero 3-vector, got {normal!r}")
+        if not (np.isfinite(stiffness) and stiffness > 0):
+            raise ConfigError(f"object stiffness = {stiffness!r} N/m; it must be finite and > 0")
+        if not (np.isfinite(damping) and damping >= 0):
+            raise ConfigError(f"object damping = {damping!r} N s/m; it must be finite and >= 0")
+        object.__setattr__(self, "point", p)
+        object.__setattr__(self, "normal", n / length)
+        object.__setattr__(self, "stiffness", float(stiffness))
+        object.__setattr__(self, "damping", float(damping))
+
+    def penetration(self, position: np.ndarray) -> float:
+        """Depth δ [m] of the tool point below the surface (negative when outside)."""
+        return float(self.normal @ (self.point - position))
+
+    def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
+        """Magnitude of the contact force [N] (≥ 0) at tool position [m] and velocity [m/s]."""
+        depth = self.normal @ (self.point - position)
+        if depth <= 0.0:
+            return 0.0
+        force = self.stiffness * depth - self.damping * (self.normal @ velocity)
+        return float(force) if force > 0.0 else 0.0
+
+    def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
+        out = np.zeros(6)
+        out[:3] = self.normal_force(position, velocity) * self.normal
+        return out
+
+    def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
+        """Where the tool point rests while pressing with ``force`` [N] (≥ 0).
+
+        ``reference`` [m] is projected along the normal onto the surface, then pushed in by
+        ``force / stiffness``: the paper's :math:`x_m - F_d K_m^{-1}` with its misprint
+        resolved — with ``F`` the force on the tool, :math:`F_d = -1` N along x there, and
+        the point lies :math:`|F_d|/K_m` *inside* the object.
+        """
+        on_surface = reference + (self.normal @ (self.point - reference)) * self.normal
+        result: np.ndarray = on_surface - (force / self.stiffness) * self.normal
+        return result

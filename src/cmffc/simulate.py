@@ -1,0 +1,159 @@
+"""The closed loop: a sampled controller, the robot's inner servo, and the plant.
+
+Timing (section 4 of the paper): the controller is sampled every ``dt`` and its output
+is held (zero-order hold) until the next sample. A position command goes to the inner
+servo, which runs ``servo_substeps`` times per sample (the robot's own, faster loop) and
+holds its torque in between; a torque command is applied directly. The plant — the rigid
+arm and the object of Eq. (12) — is integrated by the Runge–Kutta–Gill method with
+``integration_substeps`` steps per servo period. The simulator knows neither which
+controller nor which servo it runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from cmffc.control.types import Command, Sample
+from cmffc.environment import Plane
+from cmffc.exceptions import ConfigError
+from cmffc.results import SimulationResult
+from cmffc.robot import Robot, RobotState
+
+__all__ = ["Controller", "Servo", "Settings", "rkg_step", "simulate"]
+
+_R2 = np.sqrt(0.5)
+
+
+class Controller(Protocol):
+    """What the simulator (or a real-robot driver) needs of a controller."""
+
+    def reset(self, sample: Sample) -> None:
+        """Prepare for a run starting at ``sample``."""
+
+    def step(self, sample: Sample) -> Command:
+        """Return the command for ``sample``."""
+        ...
+
+
+class Servo(Protocol):
+    """An inner servo: a reference and the measured state in, joint torques [N·m] out."""
+
+    def torque(self, ref: Any, state: RobotState) -> np.ndarray:
+        """Joint torques that track ``ref`` (the reference type the servo is made for)."""
+        ...
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Timing of a simulation.
+
+    Attributes:
+        duration: simulated time [s] (the paper: 5).
+        dt: controller sampling time [s] (the paper: 0.01).
+        servo_substeps: inner-servo updates per controller sample, ≥ 1.
+        integration_substeps: Runge–Kutta–Gill steps per servo update, ≥ 1.
+    """
+
+    duration: float = 5.0
+    dt: float = 0.01
+    servo_substeps: int = 10
+    integration_substeps: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("duration", "dt"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} = {value!r} s; it must be finite and > 0")
+        for name in ("servo_substeps", "integration_substeps"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ConfigError(f"{name} = {value!r}; it must be a whole number >= 1")
+
+    @property
+    def samples(self) -> int:
+        """Number of controller samples."""
+        return round(self.duration / self.dt)
+
+
+def rkg_step(f, y: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """One Runge–Kutta–Gill step of size ``h`` for ``y' = f(y)`` (fourth order)."""
+    k1 = h * f(y)
+    k2 = h * f(y + 0.5 * k1)
+    k3 = h * f(y + (_R2 - 0.5) * k1 + (1.0 - _R2) * k2)
+    k4 = h * f(y - _R2 * k2 + (1.0 + _R2) * k3)
+    result: np.ndarray = y + (k1 + 2.0 * (1.0 - _R2) * k2 + 2.0 * (1.0 + _R2) * k3 + k4) / 6.0
+    return result
+
+
+class _Plant:
+    """Arm + object: state derivative and measurements."""
+
+    def __init__(self, robot: Robot, plane: Plane) -> None:
+        self.robot, self.plane, self.n = robot, plane, robot.n
+
+    def wrench(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        position, velocity = self.robot.tool_point_motion(q, qd)
+        return self.plane.wrench(position, velocity)
+
+    def derivative(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        q, qd = y[: self.n], y[self.n :]
+        qdd = self.robot.forward_dynamics(q, qd, tau, self.wrench(q, qd))
+        return np.concatenate((qd, qdd))
+
+
+def simulate(
+    robot: Robot,
+    plane: Plane,
+    controller: Controller,
+    q0: npt.ArrayLike,
+    *,
+    servo: Servo | None = None,
+    settings: Settings | None = None,
+    name: str = "simulation",
+) -> SimulationResult:
+    """Run the closed loop from rest at ``q0`` [rad] and log every sample.
+
+    Args:
+        robot: the arm (plant and, usually, the controller's model too).
+        plane: the object.
+        controller: any object with ``reset(sample)`` and ``step(sample) -> Command``.
+        q0: initial joint angles [rad]; the arm starts at rest.
+        servo: inner servo for position commands (required if the controller sends them).
+        settings: timing; defaults to :class:`Settings`.
+        name: a label stored in the result.
+    """
+    settings = settings or Settings()
+    plant = _Plant(robot, plane)
+    n = robot.n
+    y = np.concatenate((np.asarray(q0, dtype=float), np.zeros(n)))
+    result = SimulationResult.allocate(name, settings.samples, n)
+    h_servo = settings.dt / settings.servo_substeps
+    h = h_servo / settings.integration_substeps
+    for k in range(settings.samples):
+        t = k * settings.dt
+        q, qd = y[:n].copy(), y[n:].copy()
+        sample = Sample(t, q, qd, plant.wrench(q, qd))
+        if k == 0:
+            controller.reset(sample)
+        command = controller.step(sample)
+        result.record(k, sample, command, robot.pose(q), plane)
+        for _ in range(settings.servo_substeps):
+            tau = _torque(command, servo, robot, y[:n], y[n:])
+            for _ in range(settings.integration_substeps):
+                y = rkg_step(lambda z, tau=tau: plant.derivative(z, tau), y, h)
+    return result
+
+
+def _torque(
+    command: Command, servo: Servo | None, robot: Robot, q: np.ndarray, qd: np.ndarray
+) -> np.ndarray:
+    if command.torque is not None:
+        return command.torque
+    ref = command.cartesian if command.cartesian is not None else command.joint
+    if ref is None or servo is None:
+        raise ConfigError("a position command needs a servo: pass servo=... to simulate()")
+    return servo.torque(ref, robot.state(q, qd))
