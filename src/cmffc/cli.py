@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -69,6 +70,63 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    from cmffc import paper
+
+    if args.name is None:
+        print("\n".join(paper.cases()))
+        return 0
+    print(paper.scenario_text(args.name), end="")
+    return 0
+
+
+def _check_out(out: Path, force: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force and not (out / _MARKER).exists():
+        raise ConfigError(
+            f"--out {str(out)!r} is not empty and was not written by cmffc; "
+            "choose another directory or pass --force"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / _MARKER).write_text("written by cmffc; cmffc may overwrite files here\n")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cmffc.analysis import summarise
+    from cmffc.plotting import plot_damping, plot_force
+    from cmffc.scenario import build, load
+
+    out = Path(args.out)
+    _check_out(out, args.force)
+    spec, folder = load(args.file)
+    result = build(spec, folder).run()
+    result.to_csv(out / f"{spec.name}.csv")
+    for kind, plot in (("force", plot_force), ("damping", plot_damping)):
+        ax = plot(result)
+        ax.set_title(f"{spec.name}: {kind} in x")
+        ax.figure.tight_layout()
+        ax.figure.savefig(out / f"{spec.name}-{kind}.png", dpi=110)
+    summary = summarise(result, spec.controller.desired_force)
+    for key, value in summary.as_dict().items():
+        print(f"{key:20s} {value}")
+    print(f"wrote {out / (spec.name + '.csv')}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from cmffc.report import reproduce
+
+    out = Path(args.out)
+    _check_out(out, args.force)
+    report = reproduce(out, study=not args.no_study)
+    print(f"wrote {report} and the figures, CSV files and summary beside it")
+    return 0
+
+
+_MARKER = ".cmffc-output"
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cmffc",
@@ -82,6 +140,22 @@ def _build_parser() -> argparse.ArgumentParser:
     model.add_argument("--q", help="joint angles in degrees, comma-separated (default: qn)")
     model.add_argument("--friction", action="store_true", help="include joint friction")
     model.set_defaults(func=_cmd_model)
+
+    scen = sub.add_parser("scenario", help="print a shipped scenario (to copy and edit)")
+    scen.add_argument("name", nargs="?", help="case name; without it, list the cases")
+    scen.set_defaults(func=_cmd_scenario)
+
+    simu = sub.add_parser("simulate", help="run a scenario file")
+    simu.add_argument("file", help="scenario TOML file")
+    simu.add_argument("--out", required=True, help="output directory")
+    simu.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    simu.set_defaults(func=_cmd_simulate)
+
+    repro = sub.add_parser("reproduce", help="reproduce the paper's figures 4-9 and REPORT.md")
+    repro.add_argument("--out", required=True, help="output directory")
+    repro.add_argument("--no-study", action="store_true", help="skip the sensitivity study")
+    repro.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    repro.set_defaults(func=_cmd_reproduce)
     return parser
 
 

@@ -1,5 +1,6 @@
-"""The reproduction: the four cases, figures 4–9, a summary table, the sensitivity study and
-``REPORT.md`` that sets each statement of the paper's section 4.3 beside what the run shows.
+"""The reproduction: four cases, figures 4–9, a summary, a sensitivity study, REPORT.md.
+
+REPORT.md sets each statement of the paper's section 4.3 beside what the run shows.
 
 The verdicts are computed from the simulated traces by :func:`claims`, with thresholds
 stated in the report; nothing in it is typed in by hand.
@@ -139,12 +140,11 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
             log(f"{case}: peak {summaries[case].peak_force:.3f} N")
         paper_figures(results, tmp)
         _write_summary_csv(tmp / "summary.csv", summaries)
-        study_rows: dict[str, list[Claim]] = {}
+        study_rows: dict[str, dict[str, Summary]] = {}
         if study:
             for name, change in variants().items():
                 log(f"sensitivity: {name}")
-                varied = {c: summarise(r, 1.0) for c, r in _run_all(change).items()}
-                study_rows[name] = claims(varied)
+                study_rows[name] = {c: summarise(r, 1.0) for c, r in _run_all(change).items()}
         (tmp / "REPORT.md").write_text(_report(summaries, claims(summaries), study_rows))
         for path in tmp.iterdir():
             os.replace(path, out / path.name)
@@ -163,7 +163,7 @@ def _write_summary_csv(path: Path, summaries: dict[str, Summary]) -> None:
 
 
 def _report(summaries: dict[str, Summary], found: list[Claim],
-            study: dict[str, list[Claim]]) -> str:  # fmt: skip
+            study: dict[str, dict[str, Summary]]) -> str:  # fmt: skip
     lines = [
         "# Reproduction of Nagata, Mizobuchi & Watanabe (2010), section 4",
         "",
@@ -188,7 +188,11 @@ def _report(summaries: dict[str, Summary], found: list[Claim],
                   "1 kHz, pose qn); a cell says whether the figure's statement still holds.",
                   "", "| variant | " + " | ".join(figures) + " |",
                   "|---|" + "---|" * len(figures)]  # fmt: skip
-        for name, cl in study.items():
-            lines.append(f"| {name} | " + " | ".join("yes" if c.holds else "no" for c in cl) + " |")
+        for name, varied in study.items():
+            verdicts = " | ".join("yes" if c.holds else "no" for c in claims(varied))
+            lines.append(f"| {name} | {verdicts} |")
+        lines += ["", "The numbers behind each variant:", ""]
+        for name, varied in study.items():
+            lines += ["", f"**{name}**", "", *_table(varied)]
     lines += ["", "## Choices and deviations", "", *(paper.__doc__ or "").splitlines()[4:]]
     return "\n".join(lines) + "\n"

@@ -1,0 +1,98 @@
+"""The controller equations: exact discretisation, critical damping, the misprint fixes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.signal
+
+from cmffc import ConfigError
+from cmffc.control import CriticalDamping, compliance_step, critical_damping, discretise
+
+
+def test_discretisation_equals_scipy_matrix_exponential_and_zoh_input_matrix():
+    bd = np.array([20.0, 35.0, 300.0, 5.0, 7.0, 9.0])
+    kd = np.array([400.0, 100.0, 1400.0, 50.0, 60.0, 70.0])
+    dt = 0.01
+    phi, gamma = discretise(bd, kd, dt)
+    a = np.diag(-kd / bd)
+    b = np.diag(1.0 / bd)
+    ad, bd_, *_ = scipy.signal.cont2discrete((a, b, np.eye(6), np.zeros((6, 6))), dt, "zoh")
+    np.testing.assert_allclose(np.diag(phi), scipy.linalg.expm(a * dt), atol=1e-15)
+    np.testing.assert_allclose(np.diag(phi), ad, atol=1e-14)
+    np.testing.assert_allclose(np.diag(gamma), bd_, atol=1e-16)
+    # Eq. (5)'s closed form (e^{A dt} - I) A^{-1} B is the same matrix
+    np.testing.assert_allclose(
+        (scipy.linalg.expm(a * dt) - np.eye(6)) @ np.linalg.solve(a, b), np.diag(gamma), atol=1e-16
+    )
+
+
+def test_exact_discretisation_equals_the_analytic_first_order_step_response():
+    bd, kd, force, dt = np.array([20.0]), np.array([400.0]), np.array([-1.0]), 0.01
+    x = np.zeros(1)
+    for k in range(1, 101):
+        x = compliance_step(x, force, bd, kd, dt)
+        t = k * dt
+        analytic = force / kd * (1.0 - np.exp(-kd / bd * t))
+        np.testing.assert_allclose(x, analytic, rtol=1e-12, atol=1e-18)
+
+
+def test_positive_exponent_printed_in_eq7_would_diverge():
+    # The misprint check: Eq. (7) as printed, e^{+Kd/Bd dt}, makes the model unstable.
+    bd, kd, dt = 20.0, 400.0, 0.01
+    assert np.exp(+kd / bd * dt) > 1.0
+    assert discretise(np.array([bd]), np.array([kd]), dt)[0][0] < 1.0
+
+
+def test_eq19_needs_the_kd_inverse_of_eq6_for_the_right_steady_state():
+    # Steady state of Bd X' + Kd X = u is X = u/Kd; Eq. (19) as printed would give X = u.
+    bd, kd, u = np.array([300.0]), np.array([400.0]), np.array([2.0])
+    x = np.zeros(1)
+    for _ in range(5000):
+        x = compliance_step(x, u, bd, kd, 0.01)
+    np.testing.assert_allclose(x, u / kd, rtol=1e-9)
+
+
+def _damping_ratio(m: float, b: float, k: float) -> float:
+    poles = np.roots([m, b, k])
+    return float(-poles.real.max() / np.abs(poles).max())
+
+
+@pytest.mark.parametrize("s", [0.0, 1.0])
+@pytest.mark.parametrize("law", ["hcc", "cmffc"])
+def test_critical_damping_gives_unit_damping_ratio_on_one_axis(law, s):
+    mx, kd, km, bm, kf = 17.3, 400.0, 1000.0, 10.0, 1.5
+    bd = critical_damping(mx, kd, km, bm, kf, s, law=law)
+    # closed loop of Eq. (13)/(17) on one axis: mx x'' + (bd + S bm + (1-S) kf bm) x' + k x
+    spring = (s * kd if law == "hcc" else kd) + s * km + (1 - s) * kf * km
+    total_damping = bd + s * bm + (1 - s) * kf * bm
+    assert total_damping**2 == pytest.approx(4 * mx * spring)  # Eq. (14)
+    poles = np.roots([mx, total_damping, spring])
+    assert np.allclose(poles.imag, 0.0, atol=1e-4 * np.abs(poles).max())  # a double real pole
+    assert poles.real.max() < 0
+
+
+def test_hcc_and_cmffc_laws_differ_only_by_the_stiffness_in_force_mode():
+    args = (17.3, 400.0, 1000.0, 10.0, 1.0)
+    assert critical_damping(*args, 1.0, law="hcc") == critical_damping(*args, 1.0, law="cmffc")
+    assert critical_damping(*args, 0.0, law="hcc") < critical_damping(*args, 0.0, law="cmffc")
+
+
+def test_non_positive_critical_damping_is_floored_and_counted():
+    km = np.array([1000.0, 0, 0, 0, 0, 0])
+    bm = np.array([500.0, 0, 0, 0, 0, 0])  # huge object viscosity: Eq. (18) goes negative
+    policy = CriticalDamping("cmffc", (0,), km, bm, floor=2.0)
+    out = policy.apply(
+        np.full(6, 20.0), np.full(6, 1.0), np.full(6, 400.0), np.ones(6), np.zeros(6)
+    )
+    assert out[0] == 2.0
+    assert policy.floored == 1
+    np.testing.assert_array_equal(out[1:], 20.0)
+
+
+def test_unknown_critical_damping_law_is_refused():
+    with pytest.raises(ConfigError, match="'pid'"):
+        critical_damping(1, 1, 1, 1, 1, 1, law="pid")
+    with pytest.raises(ConfigError, match="axes"):
+        CriticalDamping("cmffc", (7,), np.zeros(6), np.zeros(6))
