@@ -12,19 +12,11 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from cmffc.control.types import JointReference
-from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot, RobotState
 from cmffc.trajectory import CartesianReference
+from cmffc.validation import positive_gains
 
-__all__ = ["ComputedTorque", "ResolvedAcceleration", "cartesian_error", "positive_gains"]
-
-
-def positive_gains(values: npt.ArrayLike, size: int, name: str) -> np.ndarray:
-    """``values`` as a float array of ``size`` finite, positive gains (a scalar is broadcast)."""
-    arr = np.broadcast_to(np.asarray(values, dtype=float), (size,)).copy()
-    if not np.all(np.isfinite(arr)) or not np.all(arr > 0):
-        raise ConfigError(f"{name} = {values!r}; every gain must be finite and > 0")
-    return arr
+__all__ = ["ComputedTorque", "ResolvedAcceleration", "cartesian_error"]
 
 
 def cartesian_error(

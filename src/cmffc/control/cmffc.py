@@ -24,12 +24,12 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from cmffc.control.damping import CriticalDamping
+from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Phase, Supervisor
 from cmffc.control.types import Command, JointReference, Sample
 from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot
-from cmffc.servo import cartesian_error, positive_gains
+from cmffc.servo import cartesian_error
 from cmffc.trajectory import CartesianReference
 
 __all__ = ["CartesianCmffc", "JointCmffc", "compliance_step", "discretise"]
@@ -80,9 +80,7 @@ class _CmffcBase:
             raise ConfigError(f"dt = {dt!r} s; the sampling time must be finite and > 0")
         self.robot = robot
         self.supervisor = supervisor
-        self.stiffness = positive_gains(stiffness, 6, "desired stiffness Kd")
-        self.damping = positive_gains(damping, 6, "desired damping Bd")
-        self.force_gain = positive_gains(force_gain, 6, "force gain Kf")
+        self.stiffness, self.damping, self.force_gain = model_gains(stiffness, damping, force_gain)
         self.dt = float(dt)
         self.critical = critical
         if critical is not None and critical.law != "cmffc":

@@ -23,8 +23,23 @@ import numpy as np
 import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
+from cmffc.validation import positive_gains
 
-__all__ = ["CriticalDamping", "critical_damping"]
+__all__ = ["CriticalDamping", "critical_damping", "model_gains"]
+
+
+def model_gains(
+    stiffness: npt.ArrayLike, damping: npt.ArrayLike, force_gain: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated per-axis :math:`K_d` [N/m; N·m/rad], :math:`B_d` [N·s/m; N·m·s/rad], :math:`K_f`.
+
+    Each may be a scalar (every axis) or six values; all must be finite and > 0.
+    """
+    return (
+        positive_gains(stiffness, 6, "desired stiffness Kd"),
+        positive_gains(damping, 6, "desired damping Bd"),
+        positive_gains(force_gain, 6, "force gain Kf"),
+    )
 
 
 def critical_damping(

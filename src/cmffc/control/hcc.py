@@ -14,12 +14,12 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from cmffc.control.damping import CriticalDamping
+from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Supervisor
 from cmffc.control.types import Command, Sample
 from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot
-from cmffc.servo import cartesian_error, positive_gains
+from cmffc.servo import cartesian_error
 
 __all__ = ["Hcc"]
 
@@ -50,9 +50,7 @@ class Hcc:
             raise ConfigError("HCC uses the critical damping of Eq. (15): law='hcc'")
         self.robot = robot
         self.supervisor = supervisor
-        self.stiffness = positive_gains(stiffness, 6, "desired stiffness Kd")
-        self.damping = positive_gains(damping, 6, "desired damping Bd")
-        self.force_gain = positive_gains(force_gain, 6, "force gain Kf")
+        self.stiffness, self.damping, self.force_gain = model_gains(stiffness, damping, force_gain)
         self.critical = critical
 
     def reset(self, sample: Sample) -> None:
