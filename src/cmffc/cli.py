@@ -110,6 +110,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     summary = summarise(result, spec.controller.desired_force)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
+    floored = result.meta.get("damping_floored", 0)
+    if floored:
+        print(f"warning: the critical damping was below its floor and raised in {floored} samples")
     print(f"wrote {out / (spec.name + '.csv')}")
     return 0
 

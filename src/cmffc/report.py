@@ -135,6 +135,7 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
     try:
         results = _run_all()
         summaries = {c: summarise(r, 1.0) for c, r in results.items()}
+        floored = {c: r.meta.get("damping_floored", 0) for c, r in results.items()}
         for case, result in results.items():
             result.to_csv(tmp / f"{case}.csv")
             log(f"{case}: peak {summaries[case].peak_force:.3f} N")
@@ -145,7 +146,13 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
             for name, change in variants().items():
                 log(f"sensitivity: {name}")
                 study_rows[name] = {c: summarise(r, 1.0) for c, r in _run_all(change).items()}
-        (tmp / "REPORT.md").write_text(_report(summaries, claims(summaries), study_rows))
+        text = _report(summaries, claims(summaries), study_rows)
+        text += (
+            "\nSamples where the critical damping was raised to its floor: "
+            + ", ".join(f"{c} {n}" for c, n in floored.items())
+            + ".\n"
+        )
+        (tmp / "REPORT.md").write_text(text)
         for path in tmp.iterdir():
             os.replace(path, out / path.name)
     finally:
