@@ -78,3 +78,16 @@ def test_time_to_travel_inverts_the_path():
     for d in (0.001, 0.0092, 0.02):
         assert a.path(a.time_to_travel(d))[0] == pytest.approx(d, abs=1e-12)
     assert a.time_to_travel(0.02) == pytest.approx(1.0 + 0.0108 / 0.0184)
+
+
+def test_hold_stays_at_its_pose_with_zero_velocity_and_acceleration():
+    from cmffc.trajectory import Hold
+
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    hold = Hold(np.array([0.1, 0.2, 0.3]), rot)
+    for t in (0.0, 1.5, 100.0):
+        ref = hold(t)
+        np.testing.assert_array_equal(ref.position, [0.1, 0.2, 0.3])
+        np.testing.assert_array_equal(ref.rotation, rot)
+        np.testing.assert_array_equal(ref.velocity, np.zeros(6))
+        np.testing.assert_array_equal(ref.acceleration, np.zeros(6))
