@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 from cmffc import ConfigError, ModelError, Robot, SingularityError
+from cmffc.robot import singularity_measure
 from cmffc.robots import puma560
 from conftest import random_poses
 
@@ -171,14 +172,17 @@ def test_cartesian_inertia_is_symmetric_positive_definite_and_inverts_operationa
 
 def test_cartesian_inertia_raises_singularity_error_below_the_threshold_and_not_above():
     q = np.array([0.0, 0.785, -3.14, 0.0, 1e-3, 0.0])  # the wrist is almost straight
-    sigma = np.linalg.svd(puma560().jacobian(q), compute_uv=False)[-1]
+    sigma_all = np.linalg.svd(puma560().jacobian(q), compute_uv=False)
+    sigma = 1.0 / np.sqrt(np.sum(sigma_all**-2.0))  # the documented measure
+    assert sigma == pytest.approx(singularity_measure(puma560().jacobian(q)))
+    assert sigma <= sigma_all[-1] <= np.sqrt(6) * sigma
     above = puma560(singular_value_threshold=0.5 * sigma)
     mx = above.cartesian_inertia(q)
     assert np.all(np.isfinite(mx))
     below = puma560(singular_value_threshold=2.0 * sigma)
     with pytest.raises(SingularityError, match="singular") as info:
         below.cartesian_inertia(q)
-    assert info.value.measure == pytest.approx(sigma)
+    assert info.value.measure == pytest.approx(sigma, rel=1e-6)
     np.testing.assert_array_equal(info.value.q, q)
     with pytest.raises(SingularityError):
         puma560().cartesian_inertia(np.array([0.0, 0.785, -3.14, 0.0, 0.0, 0.0]))
@@ -225,3 +229,25 @@ def test_wrong_shape_of_joint_vector_is_a_config_error_naming_the_argument():
 def test_bad_singular_value_threshold_is_refused(threshold):
     with pytest.raises(ConfigError, match="singular_value_threshold"):
         puma560(singular_value_threshold=threshold)
+
+
+def test_state_is_computed_once_per_sample_and_again_when_the_state_changes():
+    robot = puma560()
+    q, qd = np.array([0.1, 0.8, -3.0, 0.2, 0.7, 0.3]), np.full(6, 0.2)
+    first = robot.state(q, qd)
+    assert robot.state(q.copy(), qd.copy()) is first  # the servo reuses the controller's
+    q2 = q.copy()
+    q2[0] += 1e-12
+    second = robot.state(q2, qd)
+    assert second is not first
+    np.testing.assert_array_equal(second.q, q2)
+    q[0] = 9.0  # mutating the caller's array does not change the stored state
+    np.testing.assert_array_equal(first.q[0], 0.1)
+
+
+def test_state_velocity_is_the_tool_twist(any_robot, rng):
+    for q in random_poses(any_robot, rng, 5):
+        qd = rng.uniform(-2, 2, any_robot.n)
+        s = any_robot.state(q, qd)
+        np.testing.assert_allclose(s.velocity, any_robot.jacobian(q) @ qd, atol=1e-12)
+        np.testing.assert_allclose(s.jacobian_inverse @ s.jacobian, np.eye(6), atol=1e-9)

@@ -18,17 +18,23 @@ throughout cmffc:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from cmffc import _linalg
 from cmffc.exceptions import ConfigError, ModelError, SingularityError
 
-__all__ = ["JointFriction", "Robot", "RobotState", "cartesian_inertia_from"]
+__all__ = [
+    "JointFriction",
+    "Robot",
+    "RobotState",
+    "cartesian_inertia_from",
+    "singularity_measure",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _TOOL_FRAME_NAME = "cmffc_tool"
@@ -65,6 +71,44 @@ class JointFriction:
         return torque
 
 
+def _singular_error(q: np.ndarray, measure: float, threshold: float, what: str) -> SingularityError:
+    return SingularityError(
+        f"the arm is too near a singular pose for {what}: singularity measure of the tool "
+        f"Jacobian {measure:.3g} < threshold {threshold:.3g} at "
+        f"q = {np.array2string(np.asarray(q), precision=4)} rad; move away from the "
+        "singularity or lower singular_value_threshold",
+        q,
+        measure,
+        threshold,
+    )
+
+
+def singularity_measure(jacobian: np.ndarray) -> float:
+    r"""The singularity measure cmffc uses: :math:`\sigma_h = (\sum_i \sigma_i^{-2})^{-1/2}`.
+
+        :math:`\sigma_i` are the singular values of the 6×n tool Jacobian. For a square
+        Jacobian :math:`\sigma_h = 1/\lVert J^{-1}
+    Vert_F`, which costs no more than the
+        inverse the controllers need anyway; it bounds the smallest singular value,
+        :math:`\sigma_h \le \sigma_{min} \le \sqrt{6}\,\sigma_h`, and is 0 at a singularity.
+    """
+    sigma = np.linalg.svd(jacobian, compute_uv=False)
+    if sigma.size < 6 or sigma[-1] <= 0.0:
+        return 0.0
+    return float(1.0 / np.sqrt(np.sum(sigma**-2)))
+
+
+def _checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np.ndarray:
+    j_inv = _linalg.inverse(jacobian)
+    if j_inv is None:
+        raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
+    flat = j_inv.ravel()
+    measure = 1.0 / np.sqrt(flat @ flat)
+    if not measure >= threshold:
+        raise _singular_error(q, float(measure), threshold, "inverting the Jacobian")
+    return j_inv
+
+
 def cartesian_inertia_from(
     jacobian: np.ndarray, inertia: np.ndarray, q: np.ndarray, threshold: float
 ) -> np.ndarray:
@@ -78,39 +122,35 @@ def cartesian_inertia_from(
         jacobian: tool Jacobian, 6×n (linear rows in m/rad, angular rows dimensionless).
         inertia: joint-space inertia M(q), n×n [kg·m² for revolute joints].
         q: the pose [rad], only to report it in an error.
-        threshold: smallest singular value of ``jacobian`` accepted.
+        threshold: smallest :func:`singularity_measure` accepted.
 
     Returns:
         The 6×6 Cartesian inertia [kg for the linear block, kg·m² for the angular one].
 
     Raises:
-        SingularityError: the smallest singular value of ``jacobian`` is below ``threshold``.
+        SingularityError: the singularity measure of ``jacobian`` is below ``threshold``.
     """
-    sigma_min = (
-        float(np.linalg.svd(jacobian, compute_uv=False)[-1]) if jacobian.shape[1] >= 6 else 0.0
-    )
-    if not sigma_min >= threshold:
-        raise SingularityError(
-            f"the arm is too near a singular pose for the Cartesian inertia: smallest singular "
-            f"value of the tool Jacobian {sigma_min:.3g} < threshold {threshold:.3g} at "
-            f"q = {np.array2string(np.asarray(q), precision=4)} rad; move away from the "
-            f"singularity or lower singular_value_threshold",
-            q,
-            sigma_min,
-            threshold,
-        )
     if jacobian.shape[0] == jacobian.shape[1]:
-        j_inv = np.linalg.inv(jacobian)
-        mx = j_inv.T @ inertia @ j_inv
-    else:
-        mx = np.linalg.inv(jacobian @ np.linalg.solve(inertia, jacobian.T))
+        return _mx_from_inverse(_checked_inverse(jacobian, q, threshold), inertia)
+    measure = singularity_measure(jacobian)
+    if not measure >= threshold:
+        raise _singular_error(q, measure, threshold, "the Cartesian inertia")
+    mx = np.linalg.inv(jacobian @ np.linalg.solve(inertia, jacobian.T))
     result: np.ndarray = 0.5 * (mx + mx.T)
     return result
 
 
-@dataclass(frozen=True)
+def _mx_from_inverse(j_inv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    mx = j_inv.T @ inertia @ j_inv
+    result: np.ndarray = 0.5 * (mx + mx.T)
+    return result
+
+
 class RobotState:
     r"""Every quantity a controller sample needs at one (q, q̇), computed in one pass.
+
+    Treat it as read-only: :meth:`Robot.state` hands the same object to every caller in a
+    sample. The Jacobian inverse and the Cartesian inertia are computed on first use.
 
     Attributes:
         q: joint angles [rad], (n,).
@@ -121,25 +161,73 @@ class RobotState:
         inertia: joint-space inertia M(q), n×n.
         coriolis: Coriolis and centrifugal torques H(q, q̇) [N·m], (n,), gravity excluded.
         gravity: gravity torques G(q) [N·m], (n,).
-        singular_value_threshold: threshold used by :attr:`cartesian_inertia`.
+        singular_value_threshold: threshold on :func:`singularity_measure`.
+        velocity: tool twist :math:`J\dot q` (linear [m/s]; angular [rad/s]), (6,).
     """
 
-    q: np.ndarray
-    qd: np.ndarray
-    pose: np.ndarray
-    jacobian: np.ndarray
-    jacobian_dot_qdot: np.ndarray
-    inertia: np.ndarray
-    coriolis: np.ndarray
-    gravity: np.ndarray
-    singular_value_threshold: float = field(default=1e-4, repr=False)
+    __slots__ = (
+        "_jacobian_inverse",
+        "_mx",
+        "coriolis",
+        "gravity",
+        "inertia",
+        "jacobian",
+        "jacobian_dot_qdot",
+        "pose",
+        "q",
+        "qd",
+        "singular_value_threshold",
+        "velocity",
+    )
 
-    @cached_property
+    def __init__(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        pose: np.ndarray,
+        jacobian: np.ndarray,
+        jacobian_dot_qdot: np.ndarray,
+        inertia: np.ndarray,
+        coriolis: np.ndarray,
+        gravity: np.ndarray,
+        singular_value_threshold: float = 1e-4,
+        velocity: np.ndarray | None = None,
+    ) -> None:
+        self.q, self.qd, self.pose, self.jacobian = q, qd, pose, jacobian
+        self.velocity = jacobian @ qd if velocity is None else velocity
+        self.jacobian_dot_qdot, self.inertia = jacobian_dot_qdot, inertia
+        self.coriolis, self.gravity = coriolis, gravity
+        self.singular_value_threshold = singular_value_threshold
+        self._jacobian_inverse: np.ndarray | None = None
+        self._mx: np.ndarray | None = None
+
+    @property
+    def jacobian_inverse(self) -> np.ndarray:
+        """:math:`J^{-1}`, n×6 (square Jacobians only).
+
+        Raises:
+            SingularityError: the pose is too near a singularity.
+            ModelError: the arm does not have six joints.
+        """
+        if self._jacobian_inverse is None:
+            if self.jacobian.shape[0] != self.jacobian.shape[1]:
+                raise ModelError(f"J^-1 needs a 6-joint arm; this one has {self.q.size}")
+            self._jacobian_inverse = _checked_inverse(
+                self.jacobian, self.q, self.singular_value_threshold
+            )
+        return self._jacobian_inverse
+
+    @property
     def cartesian_inertia(self) -> np.ndarray:
         """Cartesian inertia :math:`M_x = J^{-T} M J^{-1}`, 6×6 (see `cartesian_inertia_from`)."""
-        return cartesian_inertia_from(
-            self.jacobian, self.inertia, self.q, self.singular_value_threshold
-        )
+        if self._mx is None:
+            if self.jacobian.shape[0] == self.jacobian.shape[1]:
+                self._mx = _mx_from_inverse(self.jacobian_inverse, self.inertia)
+            else:
+                self._mx = cartesian_inertia_from(
+                    self.jacobian, self.inertia, self.q, self.singular_value_threshold
+                )
+        return self._mx
 
 
 class Robot:
@@ -200,6 +288,8 @@ class Robot:
             )
         self.data = self.model.createData()
         self._zero = np.zeros(self.n)
+        self._state_key = b""
+        self._state: RobotState | None = None
 
     def _attach_tool(self, tool_frame: str, tool: npt.ArrayLike | None) -> int:
         parent_id = self.model.getFrameId(tool_frame)
@@ -398,26 +488,34 @@ class Robot:
         return tau
 
     def state(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> RobotState:
-        """All of a sample's queries at (q, q̇) in one Pinocchio pass; see :class:`RobotState`."""
+        """All of a sample's queries at (q, q̇) in one Pinocchio pass; see :class:`RobotState`.
+
+        Called again with the same (q, q̇) — as the controller and the servo do within one
+        sample — it returns the same object instead of computing it again.
+        """
         q, qd = self._vec(q, "q"), self._vec(qd, "qd")
+        key = q.tobytes() + qd.tobytes()
+        if key == self._state_key and self._state is not None:
+            return self._state
         model, data = self.model, self.data
-        # One kinematic pass with zero acceleration gives placements, velocities and the
-        # bias accelerations that make J̇q̇; the Jacobian and dynamics reuse it.
-        pin.forwardKinematics(model, data, q, qd, self._zero)
-        pose = np.array(pin.updateFramePlacement(model, data, self._fid).homogeneous)
-        jdqd = np.array(pin.getFrameClassicalAcceleration(model, data, self._fid, _LWA).vector)
-        pin.computeJointJacobians(model, data, q)
-        jac = np.array(pin.getFrameJacobian(model, data, self._fid, _LWA))
-        gravity = np.array(pin.computeGeneralizedGravity(model, data, q))
-        coriolis = np.array(pin.nonLinearEffects(model, data, q, qd)) - gravity
-        return RobotState(
-            q=q.copy(),
-            qd=qd.copy(),
-            pose=pose,
-            jacobian=jac,
-            jacobian_dot_qdot=jdqd,
-            inertia=self._inertia(q),
-            coriolis=coriolis,
-            gravity=gravity,
-            singular_value_threshold=self.singular_value_threshold,
+        # computeAllTerms runs kinematics, CRBA, the nonlinear effects, the joint Jacobians
+        # and gravity in one call; its RNEA pass at zero acceleration leaves the bias
+        # accelerations that make J̇q̇ in data.a (the tests check this against J̇ itself).
+        pin.computeAllTerms(model, data, q, qd)
+        pose = pin.updateFramePlacement(model, data, self._fid).homogeneous
+        jdqd = pin.getFrameClassicalAcceleration(model, data, self._fid, _LWA).vector
+        gravity = data.g.copy()
+        state = RobotState(
+            q.copy(),
+            qd.copy(),
+            pose,
+            pin.getFrameJacobian(model, data, self._fid, _LWA),
+            jdqd,
+            data.M.copy(),
+            data.nle - gravity,
+            gravity,
+            self.singular_value_threshold,
+            pin.getFrameVelocity(model, data, self._fid, _LWA).vector,
         )
+        self._state_key, self._state = key, state
+        return state

@@ -56,10 +56,11 @@ class ResolvedAcceleration:
     def torque(self, ref: CartesianReference, state: RobotState) -> np.ndarray:
         """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
         err = cartesian_error(ref.position, ref.rotation, state.pose)
-        err_dot = ref.velocity - state.jacobian @ state.qd
-        acc = ref.acceleration + self.kv * err_dot + self.kp * err - state.jacobian_dot_qdot
-        qdd = np.linalg.solve(state.jacobian, acc)
-        tau: np.ndarray = state.inertia @ qdd + state.coriolis + state.gravity
+        acc = ref.acceleration + self.kv * (ref.velocity - state.velocity) + self.kp * err
+        acc -= state.jacobian_dot_qdot
+        tau: np.ndarray = state.inertia @ (state.jacobian_inverse @ acc)
+        tau += state.coriolis
+        tau += state.gravity
         return tau
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -12,8 +13,7 @@ from cmffc.exceptions import ConfigError
 __all__ = ["Approach414", "CartesianReference", "Hold"]
 
 
-@dataclass(frozen=True)
-class CartesianReference:
+class CartesianReference(NamedTuple):
     """A reference pose with its derivatives, base frame.
 
     Attributes:

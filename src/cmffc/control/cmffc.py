@@ -86,12 +86,12 @@ class _CmffcBase:
         if critical is not None and critical.law != "cmffc":
             raise ConfigError("CMFFC uses the critical damping of Eq. (18): law='cmffc'")
 
-    def _damping(self, phase: Phase, q: np.ndarray) -> np.ndarray:
+    def _damping(self, phase: Phase, sample: Sample) -> np.ndarray:
         if self.critical is None or phase.mode == APPROACH:
             return self.damping
-        mx = self.robot.cartesian_inertia(q)
+        mx = self.robot.state(sample.q, sample.qd).cartesian_inertia
         return self.critical.apply(
-            self.damping, np.diag(mx).copy(), self.stiffness, self.force_gain, phase.selection
+            self.damping, mx, self.stiffness, self.force_gain, phase.selection
         )
 
     def _model_input(self, phase: Phase, wrench: np.ndarray) -> np.ndarray:
@@ -126,40 +126,31 @@ class CartesianCmffc(_CmffcBase):
         ref = self.supervisor.approach(sample.t)
         self._position = ref.position.copy()
         self._rotation = ref.rotation.copy()
-        self._desired = ref
+        self._offset = np.zeros(6)  # X(k-1) = x(k-1) - x_d(k-1), rotation as a vector
         self._velocity = np.zeros(6)
 
     def step(self, sample: Sample) -> Command:
         """The position command for one sample (Eqs. 6, 9, 10)."""
         phase = self.supervisor.update(sample.t, sample.wrench)
-        damping = self._damping(phase, sample.q)
+        damping = self._damping(phase, sample)
         u = self._model_input(phase, sample.wrench)
-        previous = np.empty(6)
-        previous[:3] = self._position - self._desired.position
-        previous[3:] = pin.log3(self._rotation @ self._desired.rotation.T)
-        offset = compliance_step(previous, u, damping, self.stiffness, self.dt)
+        offset = compliance_step(self._offset, u, damping, self.stiffness, self.dt)
         desired = phase.desired
         position = desired.position + offset[:3]
         rotation = pin.exp3(offset[3:]) @ desired.rotation
-        velocity = cartesian_error(position, rotation, self._pose(self._position, self._rotation))
-        velocity /= self.dt
+        velocity = np.empty(6)
+        velocity[:3] = (position - self._position) / self.dt
+        velocity[3:] = pin.log3(rotation @ self._rotation.T) / self.dt
         acceleration = (velocity - self._velocity) / self.dt
-        self._position, self._rotation, self._desired = position, rotation, desired
+        self._position, self._rotation, self._offset = position, rotation, offset
         self._velocity = velocity
         return Command(
             mode=phase.mode,
             damping=damping,
             selection=phase.selection,
-            desired_position=phase.desired.position,
+            desired_position=desired.position,
             cartesian=CartesianReference(position, rotation, velocity, acceleration),
         )
-
-    @staticmethod
-    def _pose(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        pose = np.eye(4)
-        pose[:3, :3] = rotation
-        pose[:3, 3] = position
-        return pose
 
 
 class JointCmffc(_CmffcBase):
@@ -191,7 +182,7 @@ class JointCmffc(_CmffcBase):
     def step(self, sample: Sample) -> Command:
         """The joint position command for one sample (Eqs. 7, 9, 10 in joint space)."""
         phase = self.supervisor.update(sample.t, sample.wrench)
-        damping = self._damping(phase, sample.q)
+        damping = self._damping(phase, sample)
         u = self._model_input(phase, sample.wrench)
         theta_d = self._track_desired(phase.desired)
         jac = self.robot.jacobian(sample.q)

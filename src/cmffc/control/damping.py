@@ -18,6 +18,7 @@ number of floored samples is counted: it is never used silently.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -43,19 +44,20 @@ def model_gains(
 
 
 def critical_damping(
-    inertia: npt.ArrayLike,
-    stiffness: npt.ArrayLike,
-    object_stiffness: npt.ArrayLike,
-    object_damping: npt.ArrayLike,
-    force_gain: npt.ArrayLike,
-    selection: npt.ArrayLike,
+    inertia: Any,
+    stiffness: Any,
+    object_stiffness: Any,
+    object_damping: Any,
+    force_gain: Any,
+    selection: Any,
     *,
     law: str,
-) -> np.ndarray:
+) -> Any:
     r"""Critical desired damping per axis, Eq. (15) (``law="hcc"``) or Eq. (18) (``"cmffc"``).
 
     Args:
-        inertia: diagonal elements :math:`M_{xi}` of the Cartesian inertia [kg or kg·m²].
+        inertia: diagonal elements :math:`M_{xi}` of the Cartesian inertia [kg or kg·m²]
+            (floats or numpy arrays of one shape, as every argument).
         stiffness: desired stiffness :math:`K_{di}` [N/m].
         object_stiffness: :math:`K_{mi}` [N/m].
         object_damping: :math:`B_{mi}` [N·s/m].
@@ -66,17 +68,17 @@ def critical_damping(
     Returns:
         :math:`\tilde B_{di}` [N·s/m]; may be ≤ 0, see :class:`CriticalDamping` for the floor.
     """
-    mx, kd, km, bm, kf, s = (np.asarray(v, dtype=float) for v in
-                             (inertia, stiffness, object_stiffness, object_damping, force_gain,
-                              selection))  # fmt: skip
     if law == "hcc":
-        spring = s * kd + s * km + (1.0 - s) * kf * km
+        spring = selection * stiffness + selection * object_stiffness
     elif law == "cmffc":
-        spring = kd + s * km + (1.0 - s) * kf * km
+        spring = stiffness + selection * object_stiffness
     else:
         raise ConfigError(f"critical damping law {law!r}; use 'hcc' (Eq. 15) or 'cmffc' (Eq. 18)")
-    result: np.ndarray = 2.0 * np.sqrt(mx * spring) - (s * bm + (1.0 - s) * kf * bm)
-    return result
+    off = 1.0 - selection
+    spring = spring + off * force_gain * object_stiffness
+    viscous = selection * object_damping + off * force_gain * object_damping
+    # ** 0.5 serves plain floats (the controllers' hot path) and arrays alike
+    return 2.0 * (inertia * spring) ** 0.5 - viscous
 
 
 @dataclass
@@ -105,31 +107,39 @@ class CriticalDamping:
             raise ConfigError(f"critical damping axes {self.axes!r}; give axes among 0..5")
         if not (np.isfinite(self.floor) and self.floor > 0):
             raise ConfigError(f"damping floor = {self.floor!r} N s/m; it must be finite and > 0")
-        self._idx = np.array(self.axes, dtype=int)
 
     def apply(
         self,
         damping: np.ndarray,
-        mx_diagonal: np.ndarray,
+        cartesian_inertia: np.ndarray,
         stiffness: np.ndarray,
         force_gain: np.ndarray,
         selection: np.ndarray,
     ) -> np.ndarray:
-        """Damping per axis with the chosen axes replaced by their critical value."""
-        i = self._idx
-        tilde = critical_damping(
-            mx_diagonal[i],
-            stiffness[i],
-            self.object_stiffness[i],
-            self.object_damping[i],
-            force_gain[i],
-            selection[i],
-            law=self.law,
-        )
-        low = tilde < self.floor
-        if np.any(low):
-            self.floored += 1
-            tilde = np.where(low, self.floor, tilde)
+        """Damping per axis with the chosen axes replaced by their critical value.
+
+        Args:
+            damping: the constant damping per axis [N·s/m; N·m·s/rad], (6,).
+            cartesian_inertia: :math:`M_x` at the current pose, 6×6.
+            stiffness: :math:`K_d` per axis, (6,).
+            force_gain: :math:`K_f` per axis, (6,).
+            selection: S per axis, (6,).
+        """
         out = damping.copy()
-        out[i] = tilde
+        raised = False
+        for i in self.axes:  # usually one axis: plain float arithmetic beats numpy here
+            tilde = critical_damping(
+                float(cartesian_inertia[i, i]),
+                float(stiffness[i]),
+                float(self.object_stiffness[i]),
+                float(self.object_damping[i]),
+                float(force_gain[i]),
+                float(selection[i]),
+                law=self.law,
+            )
+            if not tilde >= self.floor:
+                tilde, raised = self.floor, True
+            out[i] = tilde
+        if raised:
+            self.floored += 1
         return out

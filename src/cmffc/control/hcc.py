@@ -11,7 +11,6 @@ model the closed loop is Eq. (13):
 
 from __future__ import annotations
 
-import numpy as np
 import numpy.typing as npt
 
 from cmffc.control.damping import CriticalDamping, model_gains
@@ -64,18 +63,17 @@ class Hcc:
         state = self.robot.state(sample.q, sample.qd)
         damping = self.damping
         if self.critical is not None and phase.mode != APPROACH:
-            mx = np.diag(state.cartesian_inertia).copy()
             damping = self.critical.apply(
-                damping, mx, self.stiffness, self.force_gain, phase.selection
+                damping, state.cartesian_inertia, self.stiffness, self.force_gain, phase.selection
             )
         s, force = phase.selection, sample.wrench
         desired = phase.desired
         wrench = (
-            damping * (desired.velocity - state.jacobian @ state.qd)
+            damping * (desired.velocity - state.velocity)
             + s * self.stiffness * cartesian_error(desired.position, desired.rotation, state.pose)
             + (1.0 - s) * (self.force_gain * (force - self.supervisor.desired_wrench) - force)
         )
-        bias = np.linalg.solve(state.jacobian, state.jacobian_dot_qdot)
+        bias = state.jacobian_inverse @ state.jacobian_dot_qdot
         tau = state.jacobian.T @ wrench + state.coriolis - state.inertia @ bias + state.gravity
         return Command(
             mode=phase.mode,

@@ -22,7 +22,7 @@ and ``switch_time = 0`` is the paper's instantaneous switch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,8 +35,7 @@ __all__ = ["Phase", "Supervisor"]
 APPROACH, COMPLIANCE, FORCE = "approach", "compliance", "force"
 
 
-@dataclass(frozen=True)
-class Phase:
+class Phase(NamedTuple):
     """The supervisor's output at one sample.
 
     Attributes:
@@ -133,6 +132,7 @@ class Supervisor:
         self.transition_time = 0.0
         self._from: CartesianReference | None = None
         self._balanced = np.zeros(3)
+        self._settled: Phase | None = None
 
     def contact_force(self, wrench: np.ndarray) -> float:
         """Measured contact-force magnitude along the plane normal [N]."""
@@ -170,6 +170,8 @@ class Supervisor:
         start = self._from
         if start is None or self.switch_start is None:  # not in force mode yet
             return Phase(self.mode, selection, self.approach(t))
+        if self._settled is not None:
+            return self._settled
         duration = self.transition_time
         r = (t - self.switch_start) / duration if duration > 0.0 else 1.0
         selection[self._force_mask] = 1.0 - _smoothstep(r)
@@ -180,7 +182,10 @@ class Supervisor:
         vel = np.zeros(6)
         acc = np.zeros(6)
         vel[:3], acc[:3] = velocity, acceleration
-        return Phase(FORCE, selection, CartesianReference(position, start.rotation, vel, acc))
+        phase = Phase(FORCE, selection, CartesianReference(position, start.rotation, vel, acc))
+        if r >= 1.0:  # the switch is over: from now on the phase is constant
+            self._settled = phase
+        return phase
 
 
 def _quintic_to_rest(

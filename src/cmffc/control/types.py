@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -28,8 +27,7 @@ class Sample(NamedTuple):
     wrench: np.ndarray
 
 
-@dataclass(frozen=True)
-class JointReference:
+class JointReference(NamedTuple):
     """A joint-space reference: angles [rad], velocities [rad/s], accelerations [rad/s²]."""
 
     q: np.ndarray
@@ -37,8 +35,7 @@ class JointReference:
     qdd: np.ndarray
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
     """What a controller outputs at one sample; exactly one of the first three is set.
 
     Attributes:
