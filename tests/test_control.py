@@ -83,7 +83,7 @@ def test_non_positive_critical_damping_is_floored_and_counted():
     km = np.array([1000.0, 0, 0, 0, 0, 0])
     bm = np.array([500.0, 0, 0, 0, 0, 0])  # huge object viscosity: Eq. (18) goes negative
     policy = CriticalDamping("cmffc", (0,), km, bm, floor=2.0)
-    out = policy.apply(np.full(6, 20.0), np.eye(6), np.full(6, 400.0), np.ones(6), np.zeros(6))
+    out = policy.apply(np.full(6, 20.0), np.ones(6), np.full(6, 400.0), np.ones(6), np.zeros(6))
     assert out[0] == 2.0
     assert policy.floored == 1
     np.testing.assert_array_equal(out[1:], 20.0)

@@ -251,3 +251,24 @@ def test_state_velocity_is_the_tool_twist(any_robot, rng):
         s = any_robot.state(q, qd)
         np.testing.assert_allclose(s.velocity, any_robot.jacobian(q) @ qd, atol=1e-12)
         np.testing.assert_allclose(s.jacobian_inverse @ s.jacobian, np.eye(6), atol=1e-9)
+        np.testing.assert_allclose(
+            s.cartesian_inertia_diagonal, np.diag(any_robot.cartesian_inertia(q)), rtol=1e-10
+        )
+
+
+def test_unchecked_forward_dynamics_with_a_tool_force_equals_the_checked_one(any_robot, rng):
+    for q in random_poses(any_robot, rng, 5):
+        qd = rng.uniform(-2, 2, any_robot.n)
+        tau = rng.uniform(-5, 5, any_robot.n)
+        force = rng.uniform(-10, 10, 3)
+        wrench = np.concatenate((force, np.zeros(3)))
+        np.testing.assert_allclose(
+            any_robot.forward_dynamics_unchecked(q, qd, tau, force),
+            any_robot.forward_dynamics(q, qd, tau, wrench),
+            atol=1e-10,
+        )
+        np.testing.assert_allclose(
+            any_robot.forward_dynamics_unchecked(q, qd, tau, None),
+            any_robot.forward_dynamics(q, qd, tau),
+            atol=1e-12,
+        )

@@ -18,6 +18,7 @@ throughout cmffc:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,7 @@ __all__ = [
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _TOOL_FRAME_NAME = "cmffc_tool"
+_FLOAT = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -103,9 +105,9 @@ def _checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> n
     if j_inv is None:
         raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
     flat = j_inv.ravel()
-    measure = 1.0 / np.sqrt(flat @ flat)
+    measure = 1.0 / math.sqrt(float(flat @ flat))
     if not measure >= threshold:
-        raise _singular_error(q, float(measure), threshold, "inverting the Jacobian")
+        raise _singular_error(q, measure, threshold, "inverting the Jacobian")
     return j_inv
 
 
@@ -218,6 +220,19 @@ class RobotState:
         return self._jacobian_inverse
 
     @property
+    def cartesian_inertia_diagonal(self) -> np.ndarray:
+        r"""Diagonal of :math:`M_x` (the :math:`M_{xi}` of Eqs. 15 and 18), (6,).
+
+        For a square Jacobian, :math:`M_{xi} = c_i^T M c_i` with :math:`c_i` the i-th
+        column of :math:`J^{-1}`, without forming the whole :math:`M_x`.
+        """
+        if self._mx is None and self.jacobian.shape[0] == self.jacobian.shape[1]:
+            j_inv = self.jacobian_inverse
+            diagonal: np.ndarray = (j_inv * (self.inertia @ j_inv)).sum(axis=0)
+            return diagonal
+        return np.diag(self.cartesian_inertia).copy()
+
+    @property
     def cartesian_inertia(self) -> np.ndarray:
         """Cartesian inertia :math:`M_x = J^{-T} M J^{-1}`, 6×6 (see `cartesian_inertia_from`)."""
         if self._mx is None:
@@ -287,6 +302,7 @@ class Robot:
                 f"friction has {friction.viscous.shape} coefficients for a {self.n}-joint arm"
             )
         self.data = self.model.createData()
+        self._n = self.n
         self._zero = np.zeros(self.n)
         self._state_key = b""
         self._state: RobotState | None = None
@@ -370,8 +386,10 @@ class Robot:
 
     # ------------------------------------------------------------------ queries
     def _vec(self, value: npt.ArrayLike, what: str, size: int | None = None) -> np.ndarray:
+        size = self._n if size is None else size
+        if type(value) is np.ndarray and value.dtype == _FLOAT and value.shape == (size,):
+            return value  # the common case, checked cheaply
         arr = np.asarray(value, dtype=float)
-        size = self.n if size is None else size
         if arr.shape != (size,):
             raise ConfigError(f"{what} must have shape ({size},), got {arr.shape}")
         return arr
@@ -468,6 +486,23 @@ class Robot:
         """
         q, qd, tau = self._vec(q, "q"), self._vec(qd, "qd"), self._vec(tau, "tau")
         total = tau + self._external_torque(q, wrench)
+        if self.friction is not None:
+            total = total + self.friction.torque(qd)
+        return np.array(pin.aba(self.model, self.data, q, qd, total))
+
+    def forward_dynamics_unchecked(
+        self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, force: np.ndarray | None
+    ) -> np.ndarray:
+        """:meth:`forward_dynamics` for the simulator's hot path, with a pure tool force.
+
+        No argument checks: ``q``, ``qd``, ``tau`` must be float arrays of shape (n,), and
+        ``force`` [N] (base frame, at the tool point) a (3,) array or None for no contact;
+        the tool Jacobian is only computed when there is a force.
+        """
+        total = tau
+        if force is not None:
+            jac = pin.computeFrameJacobian(self.model, self.data, q, self._fid, _LWA)
+            total = tau + force @ jac[:3]
         if self.friction is not None:
             total = total + self.friction.torque(qd)
         return np.array(pin.aba(self.model, self.data, q, qd, total))

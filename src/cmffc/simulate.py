@@ -101,8 +101,13 @@ class _Plant:
 
     def derivative(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
         q, qd = y[: self.n], y[self.n :]
-        qdd = self.robot.forward_dynamics(q, qd, tau, self.wrench(q, qd))
-        return np.concatenate((qd, qdd))
+        position, velocity = self.robot.tool_point_motion(q, qd)
+        f = self.plane.normal_force(position, velocity)
+        force = f * self.plane.normal if f > 0.0 else None
+        out = np.empty(2 * self.n)
+        out[: self.n] = qd
+        out[self.n :] = self.robot.forward_dynamics_unchecked(q, qd, tau, force)
+        return out
 
 
 def simulate(

@@ -89,7 +89,7 @@ class _CmffcBase:
     def _damping(self, phase: Phase, sample: Sample) -> np.ndarray:
         if self.critical is None or phase.mode == APPROACH:
             return self.damping
-        mx = self.robot.state(sample.q, sample.qd).cartesian_inertia
+        mx = self.robot.state(sample.q, sample.qd).cartesian_inertia_diagonal
         return self.critical.apply(
             self.damping, mx, self.stiffness, self.force_gain, phase.selection
         )

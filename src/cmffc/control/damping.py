@@ -111,7 +111,7 @@ class CriticalDamping:
     def apply(
         self,
         damping: np.ndarray,
-        cartesian_inertia: np.ndarray,
+        mx_diagonal: np.ndarray,
         stiffness: np.ndarray,
         force_gain: np.ndarray,
         selection: np.ndarray,
@@ -120,7 +120,7 @@ class CriticalDamping:
 
         Args:
             damping: the constant damping per axis [N·s/m; N·m·s/rad], (6,).
-            cartesian_inertia: :math:`M_x` at the current pose, 6×6.
+            mx_diagonal: diagonal of :math:`M_x` at the current pose, (6,).
             stiffness: :math:`K_d` per axis, (6,).
             force_gain: :math:`K_f` per axis, (6,).
             selection: S per axis, (6,).
@@ -129,7 +129,7 @@ class CriticalDamping:
         raised = False
         for i in self.axes:  # usually one axis: plain float arithmetic beats numpy here
             tilde = critical_damping(
-                float(cartesian_inertia[i, i]),
+                float(mx_diagonal[i]),
                 float(stiffness[i]),
                 float(self.object_stiffness[i]),
                 float(self.object_damping[i]),

@@ -64,7 +64,11 @@ class Hcc:
         damping = self.damping
         if self.critical is not None and phase.mode != APPROACH:
             damping = self.critical.apply(
-                damping, state.cartesian_inertia, self.stiffness, self.force_gain, phase.selection
+                damping,
+                state.cartesian_inertia_diagonal,
+                self.stiffness,
+                self.force_gain,
+                phase.selection,
             )
         s, force = phase.selection, sample.wrench
         desired = phase.desired

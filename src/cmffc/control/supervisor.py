@@ -166,12 +166,12 @@ class Supervisor:
         self.transition_time = float(np.clip(wanted, self.min_switch_time, self.max_switch_time))
 
     def _phase(self, t: float) -> Phase:
+        if self._settled is not None:
+            return self._settled
         selection = np.ones(6)
         start = self._from
         if start is None or self.switch_start is None:  # not in force mode yet
             return Phase(self.mode, selection, self.approach(t))
-        if self._settled is not None:
-            return self._settled
         duration = self.transition_time
         r = (t - self.switch_start) / duration if duration > 0.0 else 1.0
         selection[self._force_mask] = 1.0 - _smoothstep(r)

@@ -1,0 +1,217 @@
+"""cmffc's benchmark suite: prints a table; asserts nothing, and CI does not run it.
+
+    python benchmarks/run.py            # everything (about two minutes)
+    python benchmarks/run.py --quick    # shorter comparison and memory runs
+
+Measures, on this machine:
+* controller step: one CMFFC sample with critical damping (robot queries, Mx, Eq. 18,
+  Eq. 6, the Eq. 8 servo) and one HCC sample (Eqs. 15, 16), over recorded contact samples;
+* simulation: the 5-s ``cmffc-critical`` run, wall time and real-time factor;
+* side by side: the same loop on roboticstoolbox-python, and the ratio;
+* floor: the Pinocchio calls that the run makes, timed alone;
+* memory: peak RSS of a long simulated run against a short one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from cmffc import paper
+from cmffc.scenario import build
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+def _with_duration(case: str, duration: float):
+    spec = paper.scenario(case)
+    sim = spec.simulation.model_copy(update={"duration": duration})
+    return spec.model_copy(update={"simulation": sim})
+
+
+def recorded_samples(case: str) -> tuple[object, list]:
+    """A built scenario and the samples its controller saw after 2.5 s (in force mode)."""
+    built = build(paper.scenario(case))
+    samples = []
+    original = built.controller.step
+
+    def spy(sample):
+        if sample.t >= 2.5:
+            samples.append(sample)
+        return original(sample)
+
+    built.controller.step = spy
+    built.run()
+    built.controller.step = original
+    return built, samples
+
+
+def controller_step(case: str, steps: int) -> np.ndarray:
+    """Per-sample times [us] of the controller (and servo) over ``steps`` samples."""
+    built, samples = recorded_samples(case)
+    ctl, servo, robot = built.controller, built.servo, built.robot
+
+    def one(sample):
+        command = ctl.step(sample)
+        if servo is not None:
+            servo.torque(command.cartesian, robot.state(sample.q, sample.qd))
+
+    for s in samples[:200]:
+        one(s)
+    times = np.empty(steps)
+    clock = time.perf_counter_ns
+    n = len(samples)
+    for i in range(steps):
+        s = samples[i % n]
+        t0 = clock()
+        one(s)
+        times[i] = clock() - t0
+    return times / 1000.0
+
+
+def simulation(case: str, repeats: int) -> float:
+    """Median wall time [s] of the case's 5-s run."""
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        paper.run(case)
+        walls.append(time.perf_counter() - t0)
+    return float(np.median(walls))
+
+
+class _CountingPin:
+    """Stands in for the pinocchio module inside cmffc.robot and counts each call."""
+
+    def __init__(self, real) -> None:
+        self._real, self.counts, self.args = real, Counter(), {}
+
+    def __getattr__(self, name):
+        attr = getattr(self._real, name)
+        if not callable(attr) or name[0].isupper():
+            return attr
+
+        def counted(*args):
+            self.counts[name] += 1
+            self.args.setdefault(name, args)
+            return attr(*args)
+
+        return counted
+
+
+def pinocchio_floor(case: str) -> tuple[float, Counter]:
+    """Time [s] of the Pinocchio calls the run makes, each timed alone with real arguments."""
+    import pinocchio as pin
+
+    import cmffc.robot
+
+    counting = _CountingPin(pin)
+    cmffc.robot.pin = counting
+    try:
+        paper.run(case)
+    finally:
+        cmffc.robot.pin = pin
+    total = 0.0
+    for name, count in counting.counts.items():
+        fn, args = getattr(pin, name), counting.args[name]
+        reps = 20000
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn(*args)
+        total += (time.perf_counter() - t0) / reps * count
+    return total, counting.counts
+
+
+def peak_rss_mb(duration: float) -> float:
+    """Peak resident memory [MB] of a fresh process simulating ``duration`` seconds."""
+    here = str(Path(__file__).parent)
+    code = (
+        f"import resource, sys; sys.path.insert(0, {here!r}); import run as b;"
+        "from cmffc import paper;"
+        f"paper.run('cmffc-critical', b._with_duration('cmffc-critical', {duration!r}));"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return int(out.stdout.strip()) / 1024.0
+
+
+def _row(name: str, t: np.ndarray) -> str:
+    p = np.percentile(t, [50, 99, 99.9])
+    return f"{name:38s} {p[0]:8.1f} {p[1]:8.1f} {p[2]:8.1f} {t.max():8.1f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter comparison and memory")
+    parser.add_argument("--json", help="also write the numbers to this JSON file")
+    args = parser.parse_args()
+    steps = 20_000 if args.quick else 100_000
+    compare = 0.5 if args.quick else 5.0
+    long_run = 60.0 if args.quick else 600.0
+    results: dict[str, object] = {}
+    cores = len(os.sched_getaffinity(0))
+    print(f"cmffc benchmarks - {platform.machine()}, Python {platform.python_version()}, "
+          f"numpy {np.__version__}, {cores} cores")  # fmt: skip
+
+    print(f"\nController step over {steps} recorded contact samples [us]")
+    print(f"{'':38s} {'median':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>8s}")
+    for label, case in (("CMFFC + critical damping + RAC servo", "cmffc-critical"),
+                        ("HCC + critical damping", "hcc-critical")):  # fmt: skip
+        t = controller_step(case, steps)
+        print(_row(label, t))
+        gc.disable()
+        t_nogc = controller_step(case, steps)
+        gc.enable()
+        print(_row("  same, garbage collector off", t_nogc))
+        results[case] = {"median_us": float(np.median(t)), "p999_us": float(np.percentile(t, 99.9))}
+
+    wall = simulation("cmffc-critical", 5)
+    print(f"\nSimulation cmffc-critical (5 s): {wall * 1e3:.0f} ms wall (median of 5), "
+          f"real-time factor {5.0 / wall:.1f}x")  # fmt: skip
+    results["simulation_s"] = wall
+
+    import rtb_loop
+
+    t0 = time.perf_counter()
+    rtb_loop.run(compare)
+    rtb_wall = time.perf_counter() - t0
+    ours = simulation("cmffc-critical", 1) if compare == 5.0 else _short(compare)
+    print(f"Same loop on roboticstoolbox-python ({compare:g} s simulated): {rtb_wall:.2f} s; "
+          f"cmffc {ours:.3f} s; ratio {rtb_wall / ours:.0f}x")  # fmt: skip
+    results["rtb_ratio"] = rtb_wall / ours
+
+    floor, counts = pinocchio_floor("cmffc-critical")
+    calls = sum(counts.values())
+    print(f"Floor: the run's {calls} Pinocchio calls alone take {floor * 1e3:.0f} ms; "
+          f"the full run costs {wall / floor:.1f}x the floor")  # fmt: skip
+    for name, count in counts.most_common():
+        print(f"    {name:36s} {count:7d} calls")
+    results["floor_s"] = floor
+
+    rss_short, rss_long = peak_rss_mb(long_run / 10), peak_rss_mb(long_run)
+    log_mb = long_run / 0.01 * (8 * 14 + 40) / 1e6
+    print(f"\nMemory: peak RSS {rss_short:.0f} MB for {long_run / 10:g} s simulated, "
+          f"{rss_long:.0f} MB for {long_run:g} s (the preallocated log of the long run is "
+          f"{log_mb:.0f} MB)")  # fmt: skip
+    results["rss_mb"] = [rss_short, rss_long]
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+
+
+def _short(duration: float) -> float:
+    t0 = time.perf_counter()
+    paper.run("cmffc-critical", _with_duration("cmffc-critical", duration))
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    main()
