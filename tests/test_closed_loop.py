@@ -22,17 +22,15 @@ def critical():
     return paper.run("cmffc-critical")
 
 
-def test_without_contact_the_servo_tracks_the_approach():
-    spec = _variant("cmffc-critical", object={"distance": 1.0}, simulation={"duration": 2.0})
-    built = build(spec)
-    result = built.run()
-    assert np.all(result.force_x == 0.0)
-    assert set(result.mode) == {"approach"}
+def test_without_contact_the_servo_tracks_the_approach(critical):
+    built = build(paper.scenario("cmffc-critical"))
     approach = built.controller.supervisor.approach
-    desired = np.array([approach(t).position for t in result.t])
+    free = critical.mode == "approach"
+    assert np.all(critical.force_x[free] == 0.0)
+    desired = np.array([approach(t).position for t in critical.t[free]])
     # The held command and the backward differences of Eqs. (9)-(10) delay the reference by
     # about half a sample: the error stays below one sample's travel, v dt = 0.184 mm.
-    error = np.abs(result.position - desired).max(axis=0)
+    error = np.abs(critical.position[free] - desired).max(axis=0)
     assert error[0] < 0.0184 * 0.01
     assert np.all(error[1:] < 1e-6)  # no motion asked in y and z: none happens
 

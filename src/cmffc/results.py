@@ -20,7 +20,7 @@ __all__ = ["SimulationResult"]
 
 CSV_COLUMNS = (
     "t", "force_x", "damping_x", "mode", "selection_x", "x_command", "x_desired", "x_actual",
-    "y_actual", "z_actual",
+    "y_actual", "z_actual", "status",
 )  # fmt: skip
 
 
@@ -40,6 +40,7 @@ class SimulationResult:
         x_desired: the supervisor's desired x [m].
         position: actual tool point [m], (samples, 3).
         q: joint angles [rad], (samples, n).
+        status: what a safety guard did per sample (empty when nothing).
         meta: free-form information about the run (parameters, counters).
     """
 
@@ -53,6 +54,7 @@ class SimulationResult:
     x_desired: np.ndarray
     position: np.ndarray
     q: np.ndarray
+    status: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -70,6 +72,7 @@ class SimulationResult:
             x_desired=nan.copy(),
             position=np.full((samples, 3), np.nan),
             q=np.full((samples, n), np.nan),
+            status=np.full(samples, "", dtype="<U12"),
         )
 
     def record(
@@ -77,7 +80,8 @@ class SimulationResult:
     ) -> None:
         """Store sample ``k``: the measurement, the command and the tool pose."""
         self.t[k] = sample.t
-        self.force_x[k] = float(sample.wrench[:3] @ plane.normal)
+        wrench = sample.wrench
+        self.force_x[k] = float(wrench[:3] @ plane.normal) if wrench is not None else np.nan
         self.damping_x[k] = command.damping[0]
         self.mode[k] = command.mode
         self.selection_x[k] = command.selection[0]
@@ -86,6 +90,7 @@ class SimulationResult:
         self.x_desired[k] = command.desired_position[0]
         self.position[k] = pose[:3, 3]
         self.q[k] = sample.q
+        self.status[k] = command.status
 
     def columns(self) -> dict[str, np.ndarray]:
         """The CSV columns by name."""
@@ -100,6 +105,7 @@ class SimulationResult:
             "x_actual": self.position[:, 0],
             "y_actual": self.position[:, 1],
             "z_actual": self.position[:, 2],
+            "status": self.status,
         }
 
     def to_csv(self, path: str | Path) -> Path:

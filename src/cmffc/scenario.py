@@ -14,11 +14,20 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+import pinocchio as pin
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supervisor
+from cmffc.control.safety import Guard, Limits
 from cmffc.environment import Plane
-from cmffc.exceptions import ConfigError
+from cmffc.exceptions import ConfigError, SingularityError
 from cmffc.robot import Robot
 from cmffc.servo import ComputedTorque, ResolvedAcceleration
 from cmffc.simulate import Controller, Servo, Settings, simulate
@@ -69,7 +78,11 @@ class ApproachSpec(_Strict):
 
 
 class ControllerSpec(_Strict):
-    """The force controller, its damping policy and the supervisor's thresholds."""
+    """The force controller, its damping policy and the supervisor's thresholds.
+
+    The force-mode selection matrix is given either as ``force_axes`` (the axes under
+    force control) or as ``selection``, its diagonal of 0 (force) and 1 (compliance).
+    """
 
     type: Literal["cmffc", "cmffc-joint", "hcc"]
     damping_policy: Literal["constant", "critical"] = "constant"
@@ -78,10 +91,29 @@ class ControllerSpec(_Strict):
     damping: PerAxis
     force_gain: PerAxis
     force_axes: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1)] = [0]
+    selection: Annotated[list[Literal[0, 1]], Field(min_length=6, max_length=6)] | None = None
     contact_threshold: Positive = 0.05
     switch_ratio: Annotated[float, Field(gt=0, le=1)] = 0.8
     switch_time: NonNegative | Literal["auto"] = "auto"
     damping_floor: Positive = 1.0
+
+    @field_validator("force_axes")
+    @classmethod
+    def _unique(cls, v: list[int]) -> list[int]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"force_axes {v} names an axis twice")
+        return v
+
+    @model_validator(mode="after")
+    def _selection_agrees(self) -> ControllerSpec:
+        if self.selection is None:
+            return self
+        axes = [i for i, s in enumerate(self.selection) if s == 0]
+        if not axes:
+            raise ValueError("selection has no 0: no axis would be under force control")
+        if "force_axes" in self.model_fields_set and axes != self.force_axes:
+            raise ValueError(f"selection {self.selection} and force_axes {self.force_axes} differ")
+        return self.model_copy(update={"force_axes": axes})
 
 
 class ServoSpec(_Strict):
@@ -89,6 +121,17 @@ class ServoSpec(_Strict):
 
     type: Literal["resolved-acceleration", "computed-torque"] = "resolved-acceleration"
     bandwidth: Positive
+
+
+class SafetySpec(_Strict):
+    """The safety guard (:mod:`cmffc.control.safety`) around a Cartesian CMFFC controller."""
+
+    enabled: bool = True
+    force_limit: Positive | None = None  # N; default 10 x the desired force
+    max_speed: Positive = 0.25  # m/s, the reduced speed of ISO 10218 for collaborative work
+    max_rotation_speed: Positive = 1.0  # rad/s
+    backoff_speed: Positive = 0.01  # m/s
+    max_force_reading: Positive = 500.0  # N, a typical 6-axis F/T sensor range
 
 
 class SimulationSpec(_Strict):
@@ -110,6 +153,7 @@ class Scenario(_Strict):
     approach: ApproachSpec
     controller: ControllerSpec
     servo: ServoSpec | None = None
+    safety: SafetySpec | None = None
     simulation: SimulationSpec = SimulationSpec()
 
 
@@ -132,6 +176,9 @@ class Built:
         result.meta["damping_floored"] = getattr(
             getattr(self.controller, "critical", None), "floored", 0
         )
+        if isinstance(self.controller, Guard):
+            result.meta["safety_counts"] = dict(self.controller.counts)
+            result.meta["safety_events"] = list(self.controller.events)
         result.meta["desired_force"] = self.scenario.controller.desired_force
         return result
 
@@ -178,18 +225,85 @@ def _robot(spec: RobotSpec, folder: Path) -> Robot:
     return Robot.from_urdf(folder / spec.model, spec.tool_frame)
 
 
+def _start_pose(spec: RobotSpec, robot: Robot) -> np.ndarray:
+    if len(spec.q0_deg) != robot.n:
+        raise ConfigError(f"robot.q0_deg has {len(spec.q0_deg)} angles for a {robot.n}-joint arm")
+    q0 = np.radians(spec.q0_deg)
+    lo, hi = robot.lower_limits, robot.upper_limits
+    for i in np.flatnonzero((q0 < lo) | (q0 > hi)):
+        raise ConfigError(
+            f"robot.q0_deg[{i}] = {spec.q0_deg[i]} deg is outside joint {i + 1}'s limits "
+            f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
+        )
+    return q0
+
+
+def _check_reachable(robot: Robot, q0: np.ndarray, approach: Approach414, scenario: Scenario,
+                     depth: float) -> None:  # fmt: skip
+    """The approach must touch the object in time, along a path the arm can follow."""
+    obj, sim = scenario.object, scenario.simulation
+    contact_time = approach.time_to_travel(obj.distance)
+    if contact_time >= sim.duration:
+        raise ConfigError(
+            f"the approach reaches the object (object.distance = {obj.distance} m) at "
+            f"t = {contact_time:.2f} s, after the end of the run (simulation.duration = "
+            f"{sim.duration} s): lengthen the run, speed up or move the object closer"
+        )
+    q = q0.copy()
+    lo, hi = robot.lower_limits, robot.upper_limits
+    for travel in np.linspace(0.0, obj.distance + depth, 50):
+        target = approach.start + travel * approach.direction
+        for _ in range(3):  # Newton steps of closed-loop inverse kinematics
+            state = robot.state(q, np.zeros(robot.n))
+            error = np.concatenate(
+                (target - state.pose[:3, 3], pin.log3(approach.rotation @ state.pose[:3, :3].T))
+            )
+            try:
+                q = q + state.jacobian_inverse @ error
+            except SingularityError as e:
+                raise ConfigError(
+                    f"the approach path meets a singular pose {travel * 1000:.1f} mm from the "
+                    f"start (measure {e.measure:.2g}): choose another robot.q0_deg or direction"
+                ) from e
+        if np.any(q < lo) or np.any(q > hi):
+            joint = int(np.flatnonzero((q < lo) | (q > hi))[0]) + 1
+            raise ConfigError(
+                f"the approach path leaves joint {joint}'s limits {travel * 1000:.1f} mm from "
+                "the start: choose another robot.q0_deg, object.direction or object.distance"
+            )
+
+
+def _guard(scenario: Scenario, controller: CartesianCmffc) -> Controller:
+    spec = scenario.safety or SafetySpec()
+    if not spec.enabled:
+        return controller
+    c, dt = scenario.controller, scenario.simulation.dt
+    limits = Limits(
+        force_limit=spec.force_limit or 10.0 * c.desired_force,
+        max_step=spec.max_speed * dt,
+        max_rotation_step=spec.max_rotation_speed * dt,
+        backoff_speed=spec.backoff_speed,
+        max_force_reading=spec.max_force_reading,
+    )
+    return Guard(controller, limits, dt)
+
+
 def build(scenario: Scenario, folder: Path | None = None) -> Built:
-    """Build the robot, object, controller, servo and settings of ``scenario``."""
+    """Build the robot, object, controller, servo and settings of ``scenario``.
+
+    Raises:
+        ConfigError: anything the file's schema cannot say: a start pose outside the joint
+            limits, an object the approach never reaches in time or along a feasible path,
+            a controller without the servo it needs.
+    """
     robot = _robot(scenario.robot, folder or Path.cwd())
-    if len(scenario.robot.q0_deg) != robot.n:
-        raise ConfigError(f"robot.q0_deg has {len(scenario.robot.q0_deg)} angles for a "
-                          f"{robot.n}-joint arm")  # fmt: skip
-    q0 = np.radians(scenario.robot.q0_deg)
+    q0 = _start_pose(scenario.robot, robot)
     start = robot.pose(q0)
     obj, c = scenario.object, scenario.controller
     direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
     plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping)
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
+    _check_reachable(robot, q0, approach, scenario, 10.0 * c.desired_force / obj.stiffness)
     hcc = c.type == "hcc"
     supervisor = Supervisor(
         approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
@@ -199,24 +313,30 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     )  # fmt: skip
     critical = None
     if c.damping_policy == "critical":
-        km = np.zeros(6)
-        bm = np.zeros(6)
-        km[:3] = obj.stiffness * direction**2
-        bm[:3] = obj.damping * direction**2
+        km, bm = np.zeros(6), np.zeros(6)
+        km[:3], bm[:3] = obj.stiffness * direction**2, obj.damping * direction**2
         critical = CriticalDamping("hcc" if hcc else "cmffc", tuple(c.force_axes), km, bm,
                                    floor=c.damping_floor)  # fmt: skip
     sim = scenario.simulation
     gains = {"stiffness": c.stiffness, "damping": c.damping, "force_gain": c.force_gain}
     controller: Controller
     servo: Servo | None = None
+    if c.type != "cmffc" and scenario.safety is not None and scenario.safety.enabled:
+        raise ConfigError(
+            "safety: the guard works on Cartesian position commands; controller.type = "
+            f"{c.type!r} has none (set safety.enabled = false)"
+        )
     if hcc:
-        controller = Hcc(robot, supervisor, critical=critical, **gains)
         if scenario.servo is not None:
             raise ConfigError("servo: a torque-based hcc controller takes no servo section")
-    else:
-        cls = CartesianCmffc if c.type == "cmffc" else JointCmffc
-        controller = cls(robot, supervisor, dt=sim.dt, critical=critical, **gains)
+        controller = Hcc(robot, supervisor, critical=critical, **gains)
+    elif c.type == "cmffc":
         servo = _servo(scenario.servo, robot, c.type)
+        cmffc = CartesianCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
+        controller = _guard(scenario, cmffc)
+    else:
+        servo = _servo(scenario.servo, robot, c.type)
+        controller = JointCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
     settings = Settings(sim.duration, sim.dt, sim.servo_substeps if servo else 1,
                         sim.integration_substeps)  # fmt: skip
     return Built(scenario, robot, plane, controller, servo, settings, q0)

@@ -11,6 +11,7 @@ controller nor which servo it runs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -23,7 +24,7 @@ from cmffc.exceptions import ConfigError
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot, RobotState
 
-__all__ = ["Controller", "Servo", "Settings", "rkg_step", "simulate"]
+__all__ = ["Controller", "Sensor", "Servo", "Settings", "rkg_step", "simulate"]
 
 _R2 = np.sqrt(0.5)
 
@@ -37,6 +38,9 @@ class Controller(Protocol):
     def step(self, sample: Sample) -> Command:
         """Return the command for ``sample``."""
         ...
+
+
+Sensor = Callable[[float, np.ndarray], "np.ndarray | None"]
 
 
 class Servo(Protocol):
@@ -119,6 +123,7 @@ def simulate(
     servo: Servo | None = None,
     settings: Settings | None = None,
     name: str = "simulation",
+    sensor: Sensor | None = None,
 ) -> SimulationResult:
     """Run the closed loop from rest at ``q0`` [rad] and log every sample.
 
@@ -130,6 +135,9 @@ def simulate(
         servo: inner servo for position commands (required if the controller sends them).
         settings: timing; defaults to :class:`Settings`.
         name: a label stored in the result.
+        sensor: what the controller reads instead of the true wrench, e.g. a faulty sensor
+            for tests: ``sensor(t, wrench)`` returns the reading, or None for a dropped one.
+            The log keeps the true contact force.
     """
     settings = settings or Settings()
     plant = _Plant(robot, plane)
@@ -141,11 +149,12 @@ def simulate(
     for k in range(settings.samples):
         t = k * settings.dt
         q, qd = y[:n].copy(), y[n:].copy()
-        sample = Sample(t, q, qd, plant.wrench(q, qd))
+        true = plant.wrench(q, qd)
+        sample = Sample(t, q, qd, true if sensor is None else sensor(t, true))
         if k == 0:
             controller.reset(sample)
         command = controller.step(sample)
-        result.record(k, sample, command, robot.pose(q), plane)
+        result.record(k, sample._replace(wrench=true), command, robot.pose(q), plane)
         for _ in range(settings.servo_substeps):
             tau = _torque(command, servo, robot, y[:n], y[n:])
             for _ in range(settings.integration_substeps):

@@ -26,7 +26,7 @@ import pinocchio as pin
 
 from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Phase, Supervisor
-from cmffc.control.types import Command, JointReference, Sample
+from cmffc.control.types import Command, JointReference, Sample, reading
 from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot
 from cmffc.servo import cartesian_error
@@ -128,12 +128,30 @@ class CartesianCmffc(_CmffcBase):
         self._rotation = ref.rotation.copy()
         self._offset = np.zeros(6)  # X(k-1) = x(k-1) - x_d(k-1), rotation as a vector
         self._velocity = np.zeros(6)
+        self._desired = ref
+
+    @property
+    def last_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last commanded tool position [m] and rotation matrix."""
+        return self._position, self._rotation
+
+    def rebase(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        """Continue the recursion of Eq. (6) from this command instead of the computed one.
+
+        A safety guard calls it after limiting or holding a command, so that X(k-1) is
+        what was really commanded (no wind-up).
+        """
+        self._position, self._rotation = position.copy(), rotation.copy()
+        self._offset = np.empty(6)
+        self._offset[:3] = position - self._desired.position
+        self._offset[3:] = pin.log3(rotation @ self._desired.rotation.T)
 
     def step(self, sample: Sample) -> Command:
         """The position command for one sample (Eqs. 6, 9, 10)."""
-        phase = self.supervisor.update(sample.t, sample.wrench)
+        wrench = reading(sample, "CartesianCmffc")
+        phase = self.supervisor.update(sample.t, wrench)
         damping = self._damping(phase, sample)
-        u = self._model_input(phase, sample.wrench)
+        u = self._model_input(phase, wrench)
         offset = compliance_step(self._offset, u, damping, self.stiffness, self.dt)
         desired = phase.desired
         position = desired.position + offset[:3]
@@ -143,7 +161,7 @@ class CartesianCmffc(_CmffcBase):
         velocity[3:] = pin.log3(rotation @ self._rotation.T) / self.dt
         acceleration = (velocity - self._velocity) / self.dt
         self._position, self._rotation, self._offset = position, rotation, offset
-        self._velocity = velocity
+        self._velocity, self._desired = velocity, desired
         return Command(
             mode=phase.mode,
             damping=damping,
@@ -181,9 +199,10 @@ class JointCmffc(_CmffcBase):
 
     def step(self, sample: Sample) -> Command:
         """The joint position command for one sample (Eqs. 7, 9, 10 in joint space)."""
-        phase = self.supervisor.update(sample.t, sample.wrench)
+        wrench = reading(sample, "JointCmffc")
+        phase = self.supervisor.update(sample.t, wrench)
         damping = self._damping(phase, sample)
-        u = self._model_input(phase, sample.wrench)
+        u = self._model_input(phase, wrench)
         theta_d = self._track_desired(phase.desired)
         jac = self.robot.jacobian(sample.q)
         offset = compliance_step(jac @ (self._theta - self._theta_d), u, damping,

@@ -11,13 +11,14 @@ model the closed loop is Eq. (13):
 
 from __future__ import annotations
 
+import numpy as np
 import numpy.typing as npt
 
 from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Supervisor
 from cmffc.control.types import Command, Sample
 from cmffc.exceptions import ConfigError
-from cmffc.robot import Robot
+from cmffc.robot import Robot, RobotState
 from cmffc.servo import cartesian_error
 
 __all__ = ["Hcc"]
@@ -51,6 +52,8 @@ class Hcc:
         self.supervisor = supervisor
         self.stiffness, self.damping, self.force_gain = model_gains(stiffness, damping, force_gain)
         self.critical = critical
+        #: samples with a missing or non-finite force reading
+        self.faults = 0
 
     def reset(self, sample: Sample) -> None:
         """Start again in the approach mode."""
@@ -58,9 +61,18 @@ class Hcc:
         self.supervisor.reset()
 
     def step(self, sample: Sample) -> Command:
-        """The joint torques for one sample."""
-        phase = self.supervisor.update(sample.t, sample.wrench)
+        r"""The joint torques for one sample.
+
+        A missing or non-finite force reading is a sensor fault: the torque then only
+        brakes the tool (:math:`\tau = -J^T B_d \dot x` plus the model terms), the mode
+        does not advance, and the command's status says ``"sensor-fault"``.
+        """
         state = self.robot.state(sample.q, sample.qd)
+        force = sample.wrench
+        if force is None or not np.all(np.isfinite(force)):
+            self.faults += 1
+            return self._brake(state)
+        phase = self.supervisor.update(sample.t, force)
         damping = self.damping
         if self.critical is not None and phase.mode != APPROACH:
             damping = self.critical.apply(
@@ -70,19 +82,36 @@ class Hcc:
                 self.force_gain,
                 phase.selection,
             )
-        s, force = phase.selection, sample.wrench
+        s = phase.selection
         desired = phase.desired
         wrench = (
             damping * (desired.velocity - state.velocity)
             + s * self.stiffness * cartesian_error(desired.position, desired.rotation, state.pose)
             + (1.0 - s) * (self.force_gain * (force - self.supervisor.desired_wrench) - force)
         )
-        bias = state.jacobian_inverse @ state.jacobian_dot_qdot
-        tau = state.jacobian.T @ wrench + state.coriolis - state.inertia @ bias + state.gravity
         return Command(
             mode=phase.mode,
             damping=damping,
             selection=s,
             desired_position=desired.position,
-            torque=tau,
+            torque=self._torque(state, wrench),
+        )
+
+    @staticmethod
+    def _torque(state: RobotState, wrench: np.ndarray) -> np.ndarray:
+        """Eq. (11) around the Cartesian wrench [N; N·m] the law asks for."""
+        bias = state.jacobian_inverse @ state.jacobian_dot_qdot
+        tau: np.ndarray = state.jacobian.T @ wrench + state.coriolis - state.inertia @ bias
+        tau += state.gravity
+        return tau
+
+    def _brake(self, state: RobotState) -> Command:
+        mode = self.supervisor.mode
+        return Command(
+            mode=mode,
+            damping=self.damping,
+            selection=np.ones(6),
+            desired_position=state.pose[:3, 3].copy(),
+            torque=self._torque(state, -self.damping * state.velocity),
+            status="sensor-fault",
         )

@@ -6,9 +6,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cmffc.exceptions import SensorFault
 from cmffc.trajectory import CartesianReference
 
-__all__ = ["Command", "JointReference", "Sample"]
+__all__ = ["Command", "JointReference", "Sample", "reading"]
 
 
 class Sample(NamedTuple):
@@ -18,13 +19,14 @@ class Sample(NamedTuple):
         t: time [s].
         q: measured joint angles [rad], (n,).
         qd: measured joint velocities [rad/s], (n,).
-        wrench: measured wrench acting on the tool (force [N]; moment [N·m]), base frame.
+        wrench: measured wrench acting on the tool (force [N]; moment [N·m]), base frame;
+            None when the sensor gave no reading for this sample.
     """
 
     t: float
     q: np.ndarray
     qd: np.ndarray
-    wrench: np.ndarray
+    wrench: np.ndarray | None
 
 
 class JointReference(NamedTuple):
@@ -46,6 +48,9 @@ class Command(NamedTuple):
         damping: desired damping in use per Cartesian axis [N·s/m; N·m·s/rad], (6,).
         selection: the selection weights S in use per axis (1 compliance, 0 force), (6,).
         desired_position: the supervisor's desired tool position x_d [m], (3,).
+        status: ``""`` for a normal command, else what a safety guard did (see
+            :mod:`cmffc.control.safety`): ``"sensor-fault"``, ``"force-limit"``,
+            ``"step-limit"`` or ``"bad-command"``.
     """
 
     mode: str
@@ -55,3 +60,19 @@ class Command(NamedTuple):
     cartesian: CartesianReference | None = None
     joint: JointReference | None = None
     torque: np.ndarray | None = None
+    status: str = ""
+
+
+def reading(sample: Sample, who: str) -> np.ndarray:
+    """The sample's wrench; a :class:`SensorFault` if it is missing or not finite.
+
+    Controllers that cannot hold a safe command themselves call this; wrap them in a
+    :class:`cmffc.control.safety.Guard` to ride through sensor faults instead.
+    """
+    wrench = sample.wrench
+    if wrench is None or not np.all(np.isfinite(wrench)):
+        raise SensorFault(
+            f"{who} got {'no force reading' if wrench is None else 'a non-finite force reading'}"
+            f" at t = {sample.t:.3f} s; wrap it in cmffc.control.safety.Guard to hold instead"
+        )
+    return wrench

@@ -1,0 +1,201 @@
+"""The guard between a force controller and the robot: sensor faults and command limits.
+
+A force controller touches the world, so every Cartesian position command passes
+through a :class:`Guard` before it reaches a servo or a robot:
+
+* **Sensor faults**: a wrench that is missing (``None``), not finite, or larger than the
+  sensor can plausibly read is a fault. The inner controller is not stepped; the last
+  safe command is held (same pose, zero velocity and acceleration); the fault is
+  reported; control resumes at the first sane reading, from the held pose.
+* **Force limit**: a contact force above ``force_limit`` makes the tool back off along
+  the measured force at ``backoff_speed`` until the force is below the limit again.
+* **Command limits**: each sample's command may move at most ``max_step`` [m] and
+  ``max_rotation_step`` [rad] from the previous one (so its finite-difference speed is
+  bounded too); a limited command is fed back to the inner controller, so that its
+  recursion continues from what was really commanded.
+* **Non-finite output**: a command that is not finite is never sent: the last safe
+  command is held and the fault reported.
+
+Every event is counted in :attr:`Guard.counts`, listed (with its time) in
+:attr:`Guard.events`, and named in the command's ``status``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import pinocchio as pin
+
+from cmffc.control.types import Command, Sample
+from cmffc.exceptions import ConfigError
+from cmffc.trajectory import CartesianReference
+
+__all__ = ["Guard", "Limits"]
+
+OK = ""
+SENSOR_FAULT = "sensor-fault"
+FORCE_LIMIT = "force-limit"
+STEP_LIMIT = "step-limit"
+BAD_COMMAND = "bad-command"
+
+
+class _Rebasable(Protocol):
+    damping: np.ndarray
+
+    @property
+    def last_pose(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def reset(self, sample: Sample) -> None: ...
+
+    def step(self, sample: Sample) -> Command: ...
+
+    def rebase(self, position: np.ndarray, rotation: np.ndarray) -> None: ...
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Limits of a :class:`Guard`.
+
+    Attributes:
+        force_limit: contact force [N] above which the tool backs off, > 0.
+        max_step: largest translation of the command in one sample [m], > 0.
+        max_rotation_step: largest rotation of the command in one sample [rad], > 0.
+        backoff_speed: speed of the back-off [m/s], > 0.
+        max_force_reading: largest plausible force reading [N]; above it the sensor is
+            taken as faulty (default 500 N, the range of a typical 6-axis F/T sensor).
+        max_events: events kept in :attr:`Guard.events` (the counts are always kept).
+    """
+
+    force_limit: float
+    max_step: float
+    max_rotation_step: float = 0.01
+    backoff_speed: float = 0.01
+    max_force_reading: float = 500.0
+    max_events: int = 1000
+
+    def __post_init__(self) -> None:
+        for name in ("force_limit", "max_step", "max_rotation_step", "backoff_speed",
+                     "max_force_reading"):  # fmt: skip
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"safety limit {name} = {value!r}; it must be finite and > 0")
+        if self.force_limit >= self.max_force_reading:
+            raise ConfigError(
+                f"safety force_limit = {self.force_limit} N must be below max_force_reading "
+                f"= {self.max_force_reading} N"
+            )
+
+
+class Guard:
+    """Wraps a Cartesian position controller and makes its commands safe; see module doc.
+
+    Args:
+        controller: a controller whose commands are Cartesian (CMFFC, Eq. 6) and that can
+            ``rebase(position, rotation)`` onto a limited command.
+        limits: the limits.
+        dt: sampling time [s], > 0.
+    """
+
+    def __init__(self, controller: _Rebasable, limits: Limits, dt: float) -> None:
+        if not hasattr(controller, "rebase"):
+            raise ConfigError(
+                f"{type(controller).__name__} cannot be guarded: the guard needs a Cartesian "
+                "position controller with rebase() (CartesianCmffc)"
+            )
+        if not (math.isfinite(dt) and dt > 0):
+            raise ConfigError(f"dt = {dt!r} s; it must be finite and > 0")
+        self.controller = controller
+        self.limits = limits
+        self.dt = float(dt)
+        self.counts = {SENSOR_FAULT: 0, FORCE_LIMIT: 0, STEP_LIMIT: 0, BAD_COMMAND: 0}
+        self.events: list[tuple[float, str, str]] = []
+
+    @property
+    def supervisor(self) -> Any:
+        """The inner controller's supervisor."""
+        return getattr(self.controller, "supervisor", None)
+
+    @property
+    def critical(self) -> Any:
+        """The inner controller's critical-damping policy (or None)."""
+        return getattr(self.controller, "critical", None)
+
+    def reset(self, sample: Sample) -> None:
+        """Reset the inner controller; the first safe command is its start pose, at rest."""
+        self.controller.reset(sample)
+        self._velocity = np.zeros(6)
+        position, rotation = self.controller.last_pose
+        zero = np.zeros(6)
+        self._last = CartesianReference(position.copy(), rotation.copy(), zero, zero)
+        self._last_command: Command | None = None
+
+    def _report(self, t: float, kind: str, detail: str) -> None:
+        self.counts[kind] += 1
+        if len(self.events) < self.limits.max_events:
+            self.events.append((t, kind, detail))
+
+    def _sensor_problem(self, wrench: np.ndarray | None) -> str:
+        if wrench is None:
+            return "no force reading"
+        if wrench.shape != (6,) or not np.all(np.isfinite(wrench)):
+            return "non-finite force reading"
+        magnitude = math.sqrt(float(wrench[:3] @ wrench[:3]))
+        if magnitude > self.limits.max_force_reading:
+            return f"force reading {magnitude:.3g} N above {self.limits.max_force_reading:g} N"
+        return ""
+
+    def step(self, sample: Sample) -> Command:
+        """A safe command for one sample."""
+        wrench = sample.wrench
+        problem = self._sensor_problem(wrench)
+        if problem or wrench is None:
+            self._report(sample.t, SENSOR_FAULT, problem)
+            return self._emit(self._last.position, self._last.rotation, SENSOR_FAULT)
+        force = math.sqrt(float(wrench[:3] @ wrench[:3]))
+        if force > self.limits.force_limit:
+            self._report(sample.t, FORCE_LIMIT, f"contact force {force:.3g} N")
+            away = wrench[:3] / force * (self.limits.backoff_speed * self.dt)
+            position = self._last.position + away
+            self.controller.rebase(position, self._last.rotation)
+            return self._emit(position, self._last.rotation, FORCE_LIMIT)
+        command = self.controller.step(sample)
+        self._last_command = command
+        ref = command.cartesian
+        if ref is None or not (np.all(np.isfinite(ref.position))
+                               and np.all(np.isfinite(ref.rotation))):  # fmt: skip
+            self._report(sample.t, BAD_COMMAND, "the controller's command is not finite")
+            self.controller.rebase(self._last.position, self._last.rotation)
+            return self._emit(self._last.position, self._last.rotation, BAD_COMMAND)
+        return self._limited(sample.t, ref)
+
+    def _limited(self, t: float, ref: CartesianReference) -> Command:
+        last, lim = self._last, self.limits
+        step = ref.position - last.position
+        turn = pin.log3(ref.rotation @ last.rotation.T)
+        length = math.sqrt(float(step @ step))
+        angle = math.sqrt(float(turn @ turn))
+        if length <= lim.max_step and angle <= lim.max_rotation_step:
+            return self._emit(ref.position, ref.rotation, OK)
+        position = last.position + step * min(1.0, lim.max_step / length)
+        rotation = pin.exp3(turn * min(1.0, lim.max_rotation_step / angle)) @ last.rotation
+        self._report(t, STEP_LIMIT, f"step {length:.3g} m, {angle:.3g} rad")
+        self.controller.rebase(position, rotation)
+        return self._emit(position, rotation, STEP_LIMIT)
+
+    def _emit(self, position: np.ndarray, rotation: np.ndarray, status: str) -> Command:
+        """The command at this pose, with the velocity and acceleration of Eqs. (9)-(10)."""
+        last = self._last
+        velocity = np.empty(6)
+        velocity[:3] = (position - last.position) / self.dt
+        velocity[3:] = pin.log3(rotation @ last.rotation.T) / self.dt
+        acceleration = (velocity - self._velocity) / self.dt
+        self._velocity = velocity
+        self._last = CartesianReference(position, rotation, velocity, acceleration)
+        base = self._last_command
+        if base is None:  # a fault before the inner controller's first command
+            return Command("approach", self.controller.damping, np.ones(6), position,
+                           cartesian=self._last, status=status)  # fmt: skip
+        return base._replace(cartesian=self._last, status=status)
