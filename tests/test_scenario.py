@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cmffc import ConfigError, paper
 from cmffc.cli import main
@@ -75,3 +77,117 @@ def test_cmffc_controller_needs_a_servo_section():
     text = BASE[: BASE.index("[servo]")] + BASE[BASE.index("[simulation]") :]
     with pytest.raises(ConfigError, match=r"\[servo\]"):
         build(loads(text))
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "match"),
+    [
+        ("q0_deg = [0.0, 45.0, -180.0", "q0_deg = [0.0, 45.0, -250.0", r"q0_deg\[2\] = -250.0 deg"),
+        ("distance = 0.02 ", "distance = 0.2 ", r"reaches the object .* after the end of the run"),
+        ("q0_deg = [0.0, 45.0, -180.0, 0.0, 45.0", "q0_deg = [0.0, 45.0, -180.0, 0.0, 0.0",
+         "singular"),
+        ("q0_deg = [0.0, 45.0, -180.0, 0.0, 45.0, 0.0]", "q0_deg = [0.0, 45.0, -180.0]",
+         "3 angles for a 6-joint arm"),
+    ],
+)  # fmt: skip
+def test_build_refuses_what_the_schema_cannot_see(old, new, match):
+    assert old in BASE
+    with pytest.raises(ConfigError, match=match):
+        build(loads(BASE.replace(old, new, 1)))
+
+
+def test_selection_matrix_must_be_zeros_and_ones_with_a_force_axis():
+    ok = loads(BASE.replace("force_axes = [0]", "selection = [0, 1, 1, 1, 1, 1]"))
+    assert ok.controller.force_axes == [0]
+    with pytest.raises(ConfigError, match="selection"):
+        loads(BASE.replace("force_axes = [0]", "selection = [0.5, 1, 1, 1, 1, 1]"))
+    with pytest.raises(ConfigError, match="no 0"):
+        loads(BASE.replace("force_axes = [0]", "selection = [1, 1, 1, 1, 1, 1]"))
+    with pytest.raises(ConfigError, match="differ"):
+        loads(BASE.replace("force_axes = [0]", "force_axes = [1]\nselection = [0, 1, 1, 1, 1, 1]"))
+    with pytest.raises(ConfigError, match="twice"):
+        loads(BASE.replace("force_axes = [0]", "force_axes = [0, 0]"))
+
+
+def test_a_safety_section_on_a_torque_controller_is_refused():
+    text = paper.scenario_text("hcc-critical") + "\n[safety]\nforce_limit = 5.0\n"
+    with pytest.raises(ConfigError, match="safety"):
+        build(loads(text))
+
+
+def test_safety_limits_come_from_the_scenario():
+    text = BASE + "\n[safety]\nforce_limit = 4.0\nmax_speed = 0.1\n"
+    guard = build(loads(text)).controller
+    assert guard.limits.force_limit == 4.0
+    assert guard.limits.max_step == pytest.approx(0.1 * 0.01)
+    off = build(loads(BASE + "\n[safety]\nenabled = false\n")).controller
+    assert type(off).__name__ == "CartesianCmffc"
+
+
+_VALUES = st.one_of(
+    st.none(), st.booleans(), st.integers(-10, 10), st.floats(allow_nan=True),
+    st.text(max_size=5), st.lists(st.floats(-1e3, 1e3), max_size=7),
+)  # fmt: skip
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_broken_scenario_files_give_a_config_error_or_a_valid_scenario(data):
+    import tomllib
+
+    import tomli_w
+
+    doc = tomllib.loads(BASE)
+    section = data.draw(st.sampled_from(sorted(k for k, v in doc.items() if isinstance(v, dict))))
+    action = data.draw(st.sampled_from(["delete", "replace", "add"]))
+    keys = sorted(doc[section])
+    if action == "delete":
+        del doc[section][data.draw(st.sampled_from(keys))]
+    elif action == "replace":
+        value = data.draw(_VALUES)
+        key = data.draw(st.sampled_from(keys))
+        if value is None:
+            del doc[section][key]
+        else:
+            doc[section][key] = value
+    else:
+        doc[section][data.draw(st.text("abcxyz_", min_size=1, max_size=8))] = 1.0
+    text = tomli_w.dumps(doc)
+    # Either it is refused with a ConfigError that names the file, or it is a valid
+    # scenario whose build may still refuse it with a ConfigError; nothing else escapes.
+    message = ""
+    try:
+        build(loads(text, "fuzz.toml"))
+    except ConfigError as e:
+        message = str(e)
+    if message and "fuzz.toml" not in message:
+        assert any(word in message for word in ("approach", "q0_deg", "safety", "servo", "robot"))
+
+
+def test_ctrl_c_leaves_no_output_that_looks_complete(tmp_path, monkeypatch, capsys):
+    import cmffc.report
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cmffc.report, "_write_summary_csv", interrupted)
+    out = tmp_path / "o"
+    assert main(["reproduce", "--out", str(out), "--no-study"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [".cmffc-output"]
+
+
+def test_an_unwritable_output_is_one_line_and_status_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["reproduce", "--out", str(blocker), "--no-study"]) == 2
+    assert "not a directory" in capsys.readouterr().err
+
+
+def test_whole_numbers_are_accepted_for_floats_but_booleans_are_not():
+    text = BASE.replace("stiffness = 400.0", "stiffness = 400")
+    assert loads(text).controller.stiffness == 400.0
+    with pytest.raises(ConfigError, match=r"controller\.stiffness"):
+        loads(BASE.replace("stiffness = 400.0", "stiffness = true"))
+    with pytest.raises(ConfigError, match="contact_threshold"):
+        loads(BASE.replace("contact_threshold = 0.05", "contact_threshold = 2.0"))

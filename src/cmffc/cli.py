@@ -15,6 +15,7 @@ import numpy as np
 
 from cmffc import __version__
 from cmffc.exceptions import CmffcError, ConfigError
+from cmffc.outputs import staging
 from cmffc.robot import Robot
 
 __all__ = ["main"]
@@ -101,15 +102,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     _check_out(out, args.force)
     spec, folder = load(args.file)
     result = build(spec, folder).run()
-    result.to_csv(out / f"{spec.name}.csv")
-    for kind, plot in (("force", plot_force), ("damping", plot_damping)):
-        ax = plot(result)
-        ax.set_title(f"{spec.name}: {kind} in x")
-        ax.figure.tight_layout()
-        ax.figure.savefig(out / f"{spec.name}-{kind}.png", dpi=110)
+    with staging(out) as tmp:
+        result.to_csv(tmp / f"{spec.name}.csv")
+        for kind, plot in (("force", plot_force), ("damping", plot_damping)):
+            ax = plot(result)
+            ax.set_title(f"{spec.name}: {kind} in x")
+            ax.figure.tight_layout()
+            ax.figure.savefig(tmp / f"{spec.name}-{kind}.png", dpi=110)
     summary = summarise(result, spec.controller.desired_force)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
+    for kind, count in result.meta.get("safety_counts", {}).items():
+        if count:
+            print(f"warning: safety guard: {kind} in {count} samples")
     floored = result.meta.get("damping_floored", 0)
     if floored:
         print(f"warning: the critical damping was below its floor and raised in {floored} samples")
@@ -174,6 +179,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CmffcError as e:
         print(f"cmffc: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:
+        print(f"cmffc: error: {e.strerror or e}: {e.filename or ''}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cmffc: interrupted; no output was left half-written", file=sys.stderr)
+        return 130
     return status
 
 

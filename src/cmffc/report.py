@@ -9,15 +9,13 @@ stated in the report; nothing in it is typed in by hand.
 from __future__ import annotations
 
 import csv
-import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from cmffc import paper
 from cmffc.analysis import Summary, summarise
+from cmffc.outputs import staging
 from cmffc.results import SimulationResult
 from cmffc.scenario import Scenario
 
@@ -130,9 +128,7 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
     """
     from cmffc.plotting import paper_figures
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".cmffc-", dir=out))
-    try:
+    with staging(out) as tmp:
         results = _run_all()
         summaries = {c: summarise(r, 1.0) for c, r in results.items()}
         floored = {c: r.meta.get("damping_floored", 0) for c, r in results.items()}
@@ -153,10 +149,6 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
             + ".\n"
         )
         (tmp / "REPORT.md").write_text(text)
-        for path in tmp.iterdir():
-            os.replace(path, out / path.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return out / "REPORT.md"
 
 

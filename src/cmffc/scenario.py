@@ -42,7 +42,8 @@ PerAxis = Positive | Annotated[list[Positive], Field(min_length=6, max_length=6)
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: a boolean or a string is not silently read as a number
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class RobotSpec(_Strict):
@@ -106,6 +107,11 @@ class ControllerSpec(_Strict):
 
     @model_validator(mode="after")
     def _selection_agrees(self) -> ControllerSpec:
+        if self.contact_threshold >= self.desired_force:
+            raise ValueError(
+                f"contact_threshold = {self.contact_threshold} N must be below desired_force = "
+                f"{self.desired_force} N"
+            )
         if self.selection is None:
             return self
         axes = [i for i, s in enumerate(self.selection) if s == 0]

@@ -142,7 +142,7 @@ def simulate(
     settings = settings or Settings()
     plant = _Plant(robot, plane)
     n = robot.n
-    y = np.concatenate((np.asarray(q0, dtype=float), np.zeros(n)))
+    y = np.concatenate((_start(robot, q0), np.zeros(n)))
     result = SimulationResult.allocate(name, settings.samples, n)
     h_servo = settings.dt / settings.servo_substeps
     h = h_servo / settings.integration_substeps
@@ -160,6 +160,20 @@ def simulate(
             for _ in range(settings.integration_substeps):
                 y = rkg_step(lambda z, tau=tau: plant.derivative(z, tau), y, h)
     return result
+
+
+def _start(robot: Robot, q0: npt.ArrayLike) -> np.ndarray:
+    q = np.asarray(q0, dtype=float)
+    if q.shape != (robot.n,) or not np.all(np.isfinite(q)):
+        raise ConfigError(f"q0 must be {robot.n} finite joint angles [rad], got {q0!r}")
+    outside = np.flatnonzero((q < robot.lower_limits) | (q > robot.upper_limits))
+    if outside.size:
+        i = int(outside[0])
+        raise ConfigError(
+            f"q0[{i}] = {q[i]:.4f} rad is outside joint {i + 1}'s limits "
+            f"[{robot.lower_limits[i]:.4f}, {robot.upper_limits[i]:.4f}] rad"
+        )
+    return q
 
 
 def _torque(

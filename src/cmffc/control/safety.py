@@ -142,8 +142,11 @@ class Guard:
             return "no force reading"
         if wrench.shape != (6,) or not np.all(np.isfinite(wrench)):
             return "non-finite force reading"
-        magnitude = math.sqrt(float(wrench[:3] @ wrench[:3]))
-        if magnitude > self.limits.max_force_reading:
+        top = self.limits.max_force_reading
+        magnitude = float(np.abs(wrench[:3]).max())  # compared first: no overflow when squared
+        if magnitude <= top:
+            magnitude = math.sqrt(float(wrench[:3] @ wrench[:3]))
+        if magnitude > top:
             return f"force reading {magnitude:.3g} N above {self.limits.max_force_reading:g} N"
         return ""
 
@@ -179,8 +182,9 @@ class Guard:
         angle = math.sqrt(float(turn @ turn))
         if length <= lim.max_step and angle <= lim.max_rotation_step:
             return self._emit(ref.position, ref.rotation, OK)
-        position = last.position + step * min(1.0, lim.max_step / length)
-        rotation = pin.exp3(turn * min(1.0, lim.max_rotation_step / angle)) @ last.rotation
+        position = last.position + step * min(1.0, lim.max_step / max(length, 1e-300))
+        turn = turn * min(1.0, lim.max_rotation_step / max(angle, 1e-300))
+        rotation = pin.exp3(turn) @ last.rotation
         self._report(t, STEP_LIMIT, f"step {length:.3g} m, {angle:.3g} rad")
         self.controller.rebase(position, rotation)
         return self._emit(position, rotation, STEP_LIMIT)
