@@ -164,6 +164,10 @@ def _build_parser() -> argparse.ArgumentParser:
     repro.add_argument("--no-study", action="store_true", help="skip the sensitivity study")
     repro.add_argument("--force", action="store_true", help="write into a non-empty directory")
     repro.set_defaults(func=_cmd_reproduce)
+
+    from cmffc.rsi.cli import add_parsers
+
+    add_parsers(sub)
     return parser
 
 

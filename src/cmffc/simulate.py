@@ -24,7 +24,7 @@ from cmffc.exceptions import ConfigError
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot, RobotState
 
-__all__ = ["Controller", "Sensor", "Servo", "Settings", "rkg_step", "simulate"]
+__all__ = ["Controller", "Plant", "Sensor", "Servo", "Settings", "rkg_step", "simulate"]
 
 _R2 = np.sqrt(0.5)
 
@@ -93,17 +93,29 @@ def rkg_step(f, y: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyp
     return result
 
 
-class _Plant:
-    """Arm + object: state derivative and measurements."""
+class Plant:
+    """The arm and the object: state derivative, measurements, integration.
+
+    The state is ``y = (q, q̇)`` [rad, rad/s]. Used by :func:`simulate` and by the RSI
+    emulator, so that both integrate the same physics.
+    """
 
     def __init__(self, robot: Robot, plane: Plane) -> None:
         self.robot, self.plane, self.n = robot, plane, robot.n
 
+    def advance(self, y: np.ndarray, tau: np.ndarray, h: float, steps: int) -> np.ndarray:
+        """The state after ``steps`` Runge–Kutta–Gill steps of ``h`` [s] under held ``tau``."""
+        for _ in range(steps):
+            y = rkg_step(lambda z: self.derivative(z, tau), y, h)
+        return y
+
     def wrench(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The object's wrench on the tool [N; N·m] at joint state (q, q̇)."""
         position, velocity = self.robot.tool_point_motion(q, qd)
         return self.plane.wrench(position, velocity)
 
     def derivative(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ẏ = (q̇, q̈) under joint torques ``tau`` [N·m] and the object's force."""
         q, qd = y[: self.n], y[self.n :]
         position, velocity = self.robot.tool_point_motion(q, qd)
         f = self.plane.normal_force(position, velocity)
@@ -140,7 +152,7 @@ def simulate(
             The log keeps the true contact force.
     """
     settings = settings or Settings()
-    plant = _Plant(robot, plane)
+    plant = Plant(robot, plane)
     n = robot.n
     y = np.concatenate((_start(robot, q0), np.zeros(n)))
     result = SimulationResult.allocate(name, settings.samples, n)
@@ -157,8 +169,7 @@ def simulate(
         result.record(k, sample._replace(wrench=true), command, robot.pose(q), plane)
         for _ in range(settings.servo_substeps):
             tau = _torque(command, servo, robot, y[:n], y[n:])
-            for _ in range(settings.integration_substeps):
-                y = rkg_step(lambda z, tau=tau: plant.derivative(z, tau), y, h)
+            y = plant.advance(y, tau, h, settings.integration_substeps)
     return result
 
 

@@ -1,0 +1,157 @@
+"""The ``cmffc rsi`` and ``cmffc emulate-rsi`` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from cmffc.exceptions import ConfigError
+from cmffc.outputs import staging
+from cmffc.scenario import Built, Scenario, build, load
+
+__all__ = ["add_parsers"]
+
+
+def _scenario(text: str, cycle: float) -> Built:
+    from cmffc import paper
+
+    if text in paper.CASES:
+        spec, folder = paper.scenario(text), Path.cwd()
+    else:
+        spec, folder = load(text)
+    return build(_with_dt(spec, cycle), folder)
+
+
+def _with_dt(spec: Scenario, dt: float) -> Scenario:
+    sim = spec.simulation.model_copy(update={"dt": dt})
+    return spec.model_copy(update={"simulation": sim})
+
+
+def _limits(args: argparse.Namespace, cycle: float):  # type: ignore[no-untyped-def]
+    from cmffc.rsi.session import CorrectionLimits
+
+    return CorrectionLimits(
+        per_cycle_mm=args.max_speed * cycle * 1000.0,
+        per_cycle_deg=float(np.degrees(args.max_rotation_speed * cycle)),
+        total_mm=args.max_correction_mm,
+        total_deg=args.max_correction_deg,
+    )
+
+
+def _write(out: Path, name: str, columns: dict[str, np.ndarray]) -> None:
+    with staging(out) as tmp, (tmp / name).open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(list(columns))
+        for row in zip(*columns.values(), strict=True):
+            writer.writerow([v if isinstance(v, str) else repr(float(v)) for v in row])
+
+
+def _pin(cpu: int | None) -> None:
+    if cpu is None:
+        return
+    import os
+
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (OSError, AttributeError) as e:
+        raise ConfigError(f"--cpu {cpu}: cannot run on that core ({e})") from e
+
+
+def _cmd_rsi(args: argparse.Namespace) -> int:
+    from cmffc.rsi.client import ClientSettings, ForceSource, RsiClient, TagForce, UdpForce
+    from cmffc.rsi.config import load_config
+    from cmffc.rsi.session import check_cycle, parse_address
+
+    cycle = check_cycle(args.cycle)
+    _pin(args.cpu)
+    config = load_config(args.config)
+    listen = parse_address(args.listen or f"{config.ip}:{config.port}", "--listen")
+    built = _scenario(args.scenario, cycle)
+    force: ForceSource
+    if args.force_source == "tag":
+        force = TagForce(config, args.force_tag, args.force_frame)
+    elif args.force_source.startswith("udp:"):
+        force = UdpForce(parse_address(args.force_source[4:], "--force-source udp:"))
+    else:
+        raise ConfigError(f"--force-source {args.force_source!r}; use 'tag' or 'udp:HOST:PORT'")
+    settings = ClientSettings(cycle, args.mode, _limits(args, cycle), wait_first=args.wait)
+    client = RsiClient(built, config, listen, settings, force)
+    print(f"cmffc rsi: listening on {listen[0]}:{listen[1]}, {args.cycle:g} ms, {args.mode} "
+          f"{client.kind} corrections ({client.writer.correction})", flush=True)  # fmt: skip
+    report = client.run()
+    print(f"cmffc rsi: {report.stopped}")
+    print(f"  cycles {report.cycles}, answered {report.answered}, dropped late "
+          f"{report.dropped_late}, superseded {report.superseded}, out of order "
+          f"{report.out_of_order}, malformed {report.malformed}, "
+          f"limited {report.limited}, faults {report.faults}")  # fmt: skip
+    print(f"  response time: {report.times.summary()}")
+    if args.out:
+        k = min(report.cycles, report.t.size)
+        _write(Path(args.out), "rsi-client.csv", {
+            "t": report.t[:k], "force_x": report.force[:k], "x_command": report.x_command[:k],
+            "status": report.status[:k],
+        })  # fmt: skip
+    return 0
+
+
+def _cmd_emulate(args: argparse.Namespace) -> int:
+    from cmffc.rsi.config import load_config
+    from cmffc.rsi.emulator import EmulatorSettings, RobotEmulator
+    from cmffc.rsi.session import check_cycle, parse_address
+
+    cycle = check_cycle(args.cycle)
+    _pin(args.cpu)
+    config = load_config(args.config)
+    target = parse_address(args.target or f"{config.ip}:{config.port}", "--target")
+    built = _scenario(args.scenario, cycle)
+    duration = args.duration or built.scenario.simulation.duration
+    if args.timeout < 0:
+        raise ConfigError(f"--timeout {args.timeout}; give a count of late answers >= 0")
+    settings = EmulatorSettings(cycle, args.mode, _limits(args, cycle), duration, args.timeout)
+    report = RobotEmulator(built, config, target, settings).run()
+    print(f"cmffc emulate-rsi: {report.stopped}")
+    print(f"  cycles {report.cycles}, late {report.late}, stale answers {report.stale}, "
+          f"malformed {report.malformed}, limited {report.limited}, "
+          f"overruns {report.overruns}")  # fmt: skip
+    if args.out:
+        k = report.cycles
+        _write(Path(args.out), "rsi-emulator.csv", {
+            "t": report.t[:k], "force_x": report.force[:k], "x_actual": report.position[:k, 0],
+            "answered": report.answered[:k].astype(float),
+        })  # fmt: skip
+    return 1 if report.stopped.startswith("RSI timeout") else 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="the robot's RSI_EthernetConfig.xml")
+    p.add_argument("--cycle", type=float, default=4.0, help="RSI cycle in ms: 4 or 12")
+    p.add_argument("--mode", default="absolute", help="absolute or relative corrections")
+    p.add_argument("--max-speed", type=float, default=0.25, help="per-cycle limit [m/s]")
+    p.add_argument("--max-rotation-speed", type=float, default=1.0, help="[rad/s]")
+    p.add_argument("--max-correction-mm", type=float, default=50.0, help="total limit [mm]")
+    p.add_argument("--max-correction-deg", type=float, default=10.0, help="total limit [deg]")
+    p.add_argument("--out", help="write the session's log (CSV) into this directory")
+    p.add_argument("--cpu", type=int, help="run on this CPU core only (Linux)")
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``rsi`` and ``emulate-rsi`` to the ``cmffc`` command."""
+    rsi = sub.add_parser("rsi", help="run a scenario's controller against a KUKA robot over RSI")
+    rsi.add_argument("scenario", help="scenario file, or a shipped case name")
+    _common(rsi)
+    rsi.add_argument("--listen", help="HOST:PORT to listen on (default: the config's)")
+    rsi.add_argument("--force-source", default="tag", help="'tag' or 'udp:HOST:PORT'")
+    rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
+    rsi.add_argument("--force-frame", default="base", help="'base' or 'tool'")
+    rsi.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
+    rsi.set_defaults(func=_cmd_rsi)
+    emu = sub.add_parser("emulate-rsi", help="play a KUKA robot with RSI, for tests")
+    emu.add_argument("--scenario", default="cmffc-critical", help="scenario file or case name")
+    _common(emu)
+    emu.add_argument("--target", help="HOST:PORT of the external system (default: the config's)")
+    emu.add_argument("--timeout", type=int, default=100, help="late answers in a row that stop it")
+    emu.add_argument("--duration", type=float, help="seconds to run (default: the scenario's)")
+    emu.set_defaults(func=_cmd_emulate)

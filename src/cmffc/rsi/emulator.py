@@ -1,0 +1,283 @@
+"""A robot on the other end of RSI, for tests and first trials without hardware.
+
+It plays the KUKA controller's part: the scenario's arm (Pinocchio dynamics) under its
+position servo, the spring–damper object of Eq. (12), and every cycle on a real clock a
+``<Rob>`` packet with the tags of the RSI configuration's ``SEND`` list (pose ``RIst``,
+axes ``AIPos``, ``Delay``, and the contact force in the configuration's sensor element).
+It waits for the answer until ``window`` of the cycle has passed (the rest is its own
+computing time), checks the IPOC echo, applies the correction (absolute or relative,
+capped by correction limits), counts late answers in ``Delay`` and stops after
+``timeout`` late answers in a row, as RSI does.
+
+The commanded pose's velocity and acceleration for the servo are the backward
+differences of Eqs. (9)–(10) over the cycle, as in :func:`cmffc.simulate.simulate`, so
+a run with no late answers reproduces the simulator at ``dt`` = the RSI cycle.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from cmffc.control.types import JointReference
+from cmffc.exceptions import ConfigError
+from cmffc.rsi.config import INTERNAL, RsiConfig
+from cmffc.rsi.protocol import PacketError, parse_sensor_packet, rotation_to_abc
+from cmffc.rsi.session import CorrectionLimits, apply_correction
+from cmffc.scenario import Built
+from cmffc.servo import ComputedTorque, ResolvedAcceleration
+from cmffc.simulate import Plant
+from cmffc.trajectory import CartesianReference
+
+__all__ = ["EmulatorReport", "EmulatorSettings", "RobotEmulator", "force_element"]
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """How the emulated robot behaves.
+
+    Attributes:
+        cycle: RSI cycle [s], 0.004 or 0.012.
+        mode: ``"absolute"`` (offset from the start pose) or ``"relative"`` (added each cycle).
+        timeout: late answers in a row after which the robot stops (RSI's Timeout).
+        window: fraction of the cycle the robot waits for an answer.
+        limits: the robot's correction limits.
+        duration: how long to run [s].
+        servo_period: period of the robot's own servo [s].
+    """
+
+    cycle: float
+    mode: str
+    limits: CorrectionLimits
+    duration: float
+    timeout: int = 100
+    window: float = 0.6
+    servo_period: float = 0.001
+
+
+@dataclass
+class EmulatorReport:
+    """What happened in an emulated session (times [s], forces [N], positions [m])."""
+
+    cycles: int = 0
+    late: int = 0
+    malformed: int = 0
+    stale: int = 0
+    limited: int = 0
+    overruns: int = 0
+    stopped: str = ""
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    answered: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+def force_element(config: RsiConfig) -> str | None:
+    """The ``SEND`` element that carries the force/torque reading, or None.
+
+    It is the first non-internal element with six numeric attributes: force x, y, z [N]
+    and moment x, y, z [N·m] acting on the tool, base frame.
+    """
+    internal = {name for name, _ in INTERNAL.values()}
+    for name, element in config.send.items():
+        if name not in internal and len(element.attributes) == 6 and element.type == "DOUBLE":
+            return name
+    return None
+
+
+class RobotEmulator:
+    """The robot side of RSI; see the module doc.
+
+    Args:
+        built: the scenario (robot, object, start pose, servo bandwidth) to emulate.
+        config: the RSI Ethernet configuration (tag layout).
+        target: (host, port) of the external system.
+        settings: cycle, mode, limits, duration.
+    """
+
+    def __init__(self, built: Built, config: RsiConfig, target: tuple[str, int],
+                 settings: EmulatorSettings) -> None:  # fmt: skip
+        self.built, self.config, self.target, self.settings = built, config, target, settings
+        self.kind = config.correction()[1]
+        if settings.mode not in ("absolute", "relative"):
+            raise ConfigError(f"mode {settings.mode!r}; use 'absolute' or 'relative'")
+        spec = built.scenario.servo
+        w = spec.bandwidth if spec is not None else 50.0
+        robot = built.robot
+        self.servo = (ResolvedAcceleration(robot, w * w, 2 * w) if self.kind == "cartesian"
+                      else ComputedTorque(robot, w * w, 2 * w))  # fmt: skip
+        self.ticks = max(1, round(settings.cycle / settings.servo_period))
+        self.plant = Plant(robot, built.plane)
+        self.force_tag = force_element(config)
+        self._template = self._packet_template()
+
+    def _packet_template(self) -> str:
+        parts = ['<Rob Type="KUKA">']
+        for name, element in self.config.send.items():
+            if element.attributes:
+                attrs = " ".join(
+                    f'{a}="{{{name}_{i}:.6f}}"' for i, a in enumerate(element.attributes)
+                )
+                parts.append(f"<{name} {attrs}/>")
+            else:
+                parts.append(f"<{name}>{{{name}_0:.6f}}</{name}>")
+        parts.append("<IPOC>{ipoc}</IPOC></Rob>")
+        return "".join(parts)
+
+    def _packet(self, ipoc: int, q: np.ndarray, pose: np.ndarray, wrench: np.ndarray,
+                command: np.ndarray, delay: int) -> bytes:  # fmt: skip
+        values: dict[str, object] = {"ipoc": ipoc}
+        sources = {
+            "RIst": [*(pose[:3, 3] * 1000.0), *rotation_to_abc(pose[:3, :3])],
+            "RSol": [*(pose[:3, 3] * 1000.0), *rotation_to_abc(pose[:3, :3])],
+            "AIPos": list(np.degrees(q)),
+            "ASPos": list(np.degrees(command)) if self.kind == "axis" else list(np.degrees(q)),
+            "Delay": [float(delay)],
+        }
+        if self.force_tag is not None:
+            sources[self.force_tag] = list(wrench)
+        for name, element in self.config.send.items():
+            row = sources.get(name, [0.0] * max(1, len(element.attributes)))
+            for i in range(max(1, len(element.attributes))):
+                values[f"{name}_{i}"] = row[i] if i < len(row) else 0.0
+        return self._template.format(**values).encode()
+
+    def _wait_answer(self, sock: socket.socket, ipoc: int, deadline: float,
+                     report: EmulatorReport) -> tuple[float, ...] | None:  # fmt: skip
+        while True:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                return None
+            sock.settimeout(remaining)
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                return None
+            try:
+                answer_ipoc, correction = parse_sensor_packet(data, self.config)
+            except PacketError:
+                report.malformed += 1
+                continue
+            if answer_ipoc != ipoc:
+                report.stale += 1  # an answer to an earlier packet: RSI rejects it
+                continue
+            return correction
+
+    def run(self) -> EmulatorReport:
+        """Emulate until the duration ends or the session times out."""
+        st, robot = self.settings, self.built.robot
+        cycles = round(st.duration / st.cycle)
+        report = EmulatorReport(t=np.full(cycles, np.nan), force=np.full(cycles, np.nan),
+                                position=np.full((cycles, 3), np.nan),
+                                answered=np.zeros(cycles, dtype=bool))  # fmt: skip
+        self._y = np.concatenate((self.built.q0, np.zeros(robot.n)))
+        self._commander = _Commander(robot.pose(self.built.q0), self.built.q0, st, self.kind)
+        delay = in_a_row = 0
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((self.target[0], 0))
+        self._warm_up()
+        next_time = time.perf_counter()
+        try:
+            for k in range(cycles):
+                answer = self._exchange(sock, k, delay, next_time, report)
+                if answer is None:
+                    delay, in_a_row = delay + 1, in_a_row + 1
+                    report.late += 1
+                    if in_a_row > st.timeout:
+                        report.stopped = (f"RSI timeout: {in_a_row} late answers in a row "
+                                          f"(Timeout = {st.timeout}); the robot stops")  # fmt: skip
+                        break
+                else:
+                    in_a_row = 0
+                    report.answered[k] = True
+                    report.limited += self._commander.take(answer)
+                self._integrate(self._commander.reference())
+                next_time += st.cycle
+                report.overruns += _wait_until(next_time)
+        finally:
+            sock.close()
+        report.stopped = report.stopped or f"duration of {st.duration:g} s reached"
+        return report
+
+    def _warm_up(self) -> None:
+        """Run each per-cycle computation once, so that the first cycle is not slower."""
+        robot, n = self.built.robot, self.built.robot.n
+        q = self._y[:n]
+        self._packet(0, q, robot.pose(q), self.plant.wrench(q, self._y[n:]), q, 0)
+        probe = _Commander(robot.pose(q), q, self.settings, self.kind)
+        ref = probe.reference()
+        self.servo.torque(ref, robot.state(q, self._y[n:]))  # type: ignore[arg-type]
+
+    def _exchange(self, sock: socket.socket, k: int, delay: int, cycle_start: float,
+                  report: EmulatorReport) -> tuple[float, ...] | None:  # fmt: skip
+        """Send cycle ``k``'s packet, log the state, and wait for its answer."""
+        st, robot, n = self.settings, self.built.robot, self.built.robot.n
+        q, qd = self._y[:n].copy(), self._y[n:].copy()
+        pose = robot.pose(q)
+        wrench = self.plant.wrench(q, qd)
+        ipoc = 1000 + k * round(st.cycle * 1000)
+        packet = self._packet(ipoc, q, pose, wrench, self._commander.joints, delay)
+        sock.sendto(packet, self.target)
+        report.t[k], report.position[k] = k * st.cycle, pose[:3, 3]
+        report.force[k] = float(wrench[:3] @ self.built.plane.normal)
+        report.cycles = k + 1
+        return self._wait_answer(sock, ipoc, cycle_start + st.window * st.cycle, report)
+
+    def _integrate(self, ref: CartesianReference | JointReference) -> None:
+        """One cycle of the robot's own servo and the plant."""
+        robot, n = self.built.robot, self.built.robot.n
+        h = self.settings.cycle / self.ticks
+        for _ in range(self.ticks):
+            tau = self.servo.torque(ref, robot.state(self._y[:n], self._y[n:]))  # type: ignore[arg-type]
+            self._y = self.plant.advance(self._y, tau, h, 1)
+
+
+def _wait_until(when: float) -> int:
+    """Sleep until ``when`` (perf_counter s), spinning the last 0.5 ms; 1 if already past."""
+    pause = when - time.perf_counter()
+    if pause <= 0:
+        return 1
+    if pause > 0.0005:
+        time.sleep(pause - 0.0005)
+    while time.perf_counter() < when:
+        pass
+    return 0
+
+
+class _Commander:
+    """The robot's commanded pose from the corrections, with Eqs. (9)-(10) derivatives."""
+
+    def __init__(self, start: np.ndarray, q0: np.ndarray, settings: EmulatorSettings,
+                 kind: str) -> None:  # fmt: skip
+        self.start, self.q0, self.settings, self.kind = start, q0.copy(), settings, kind
+        self.offset = np.zeros(6)
+        self.pose, self.joints = start.copy(), q0.copy()
+        n = q0.size
+        self.velocity, self.acceleration = np.zeros(6), np.zeros(6)
+        self.jvel, self.jacc = np.zeros(n), np.zeros(n)
+
+    def take(self, answer: tuple[float, ...]) -> int:
+        """Apply a correction (mm, deg); returns 1 if the correction limits cut it."""
+        st = self.settings
+        wanted = np.asarray(answer) if st.mode == "absolute" else self.offset + answer
+        _, total = st.limits.bounds(self.kind)
+        self.offset = np.clip(wanted, -total, total)
+        return int(not np.array_equal(self.offset, wanted))
+
+    def reference(self) -> CartesianReference | JointReference:
+        """The servo reference for this cycle."""
+        dt = self.settings.cycle
+        if self.kind == "cartesian":
+            new = apply_correction(self.start, self.offset)
+            v = np.concatenate(((new[:3, 3] - self.pose[:3, 3]) / dt,
+                                pin.log3(new[:3, :3] @ self.pose[:3, :3].T) / dt))  # fmt: skip
+            self.acceleration, self.velocity, self.pose = (v - self.velocity) / dt, v, new
+            return CartesianReference(new[:3, 3], new[:3, :3], self.velocity, self.acceleration)
+        new_j = self.q0 + np.radians(self.offset)
+        v_j = (new_j - self.joints) / dt
+        self.jacc, self.jvel, self.joints = (v_j - self.jvel) / dt, v_j, new_j
+        return JointReference(new_j, self.jvel, self.jacc)
