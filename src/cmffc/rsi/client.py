@@ -27,7 +27,6 @@ import numpy as np
 from cmffc.control.types import Command, Sample
 from cmffc.exceptions import CmffcError, ConfigError, SingularityError
 from cmffc.rsi.config import RsiConfig
-from cmffc.rsi.emulator import force_element
 from cmffc.rsi.protocol import PacketError, ResponseWriter, RobotPacket, parse_robot_packet
 from cmffc.rsi.session import CorrectionLimits, ResponseTimes, apply_correction, correction_between
 from cmffc.scenario import Built
@@ -55,7 +54,7 @@ class TagForce:
     """
 
     def __init__(self, config: RsiConfig, name: str | None = None, frame: str = "base") -> None:
-        self.name = name or force_element(config)
+        self.name = name or config.force_element()
         if self.name is None:
             raise ConfigError(
                 f"{config.source}: SEND has no six-value force element; add one "

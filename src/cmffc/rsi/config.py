@@ -95,6 +95,18 @@ class RsiConfig:
             )
         return found[0]
 
+    def force_element(self) -> str | None:
+        """The ``SEND`` element that carries the force/torque reading, or None.
+
+        It is the first non-internal element with six numeric attributes: force x, y, z [N]
+        and moment x, y, z [N·m] acting on the tool.
+        """
+        internal = {name for name, _ in INTERNAL.values()}
+        for name, element in self.send.items():
+            if name not in internal and len(element.attributes) == 6 and element.type == "DOUBLE":
+                return name
+        return None
+
     def require_send(self, name: str, what: str) -> Element:
         """The ``SEND`` element ``name``, or a :class:`ConfigError` that says it is needed."""
         if name not in self.send:
@@ -137,7 +149,7 @@ def parse_config(text: str | bytes, source: str = "<config>") -> RsiConfig:
     if len(text) > MAX_FILE_BYTES:
         raise ConfigError(f"{source}: {len(text)} bytes; an RSI configuration is under 1 MiB")
     try:
-        root = SafeET.fromstring(text)
+        root = SafeET.fromstring(text, forbid_dtd=True)
     except Exception as e:  # defusedxml and expat raise several unrelated types
         raise ConfigError(f"{source}: not a usable RSI configuration: {e}") from e
     config = root.find("CONFIG")

@@ -25,7 +25,7 @@ import pinocchio as pin
 
 from cmffc.control.types import JointReference
 from cmffc.exceptions import ConfigError
-from cmffc.rsi.config import INTERNAL, RsiConfig
+from cmffc.rsi.config import RsiConfig
 from cmffc.rsi.protocol import PacketError, parse_sensor_packet, rotation_to_abc
 from cmffc.rsi.session import CorrectionLimits, apply_correction
 from cmffc.scenario import Built
@@ -33,7 +33,7 @@ from cmffc.servo import ComputedTorque, ResolvedAcceleration
 from cmffc.simulate import Plant
 from cmffc.trajectory import CartesianReference
 
-__all__ = ["EmulatorReport", "EmulatorSettings", "RobotEmulator", "force_element"]
+__all__ = ["EmulatorReport", "EmulatorSettings", "RobotEmulator"]
 
 
 @dataclass(frozen=True)
@@ -76,19 +76,6 @@ class EmulatorReport:
     answered: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-def force_element(config: RsiConfig) -> str | None:
-    """The ``SEND`` element that carries the force/torque reading, or None.
-
-    It is the first non-internal element with six numeric attributes: force x, y, z [N]
-    and moment x, y, z [N·m] acting on the tool, base frame.
-    """
-    internal = {name for name, _ in INTERNAL.values()}
-    for name, element in config.send.items():
-        if name not in internal and len(element.attributes) == 6 and element.type == "DOUBLE":
-            return name
-    return None
-
-
 class RobotEmulator:
     """The robot side of RSI; see the module doc.
 
@@ -112,7 +99,7 @@ class RobotEmulator:
                       else ComputedTorque(robot, w * w, 2 * w))  # fmt: skip
         self.ticks = max(1, round(settings.cycle / settings.servo_period))
         self.plant = Plant(robot, built.plane)
-        self.force_tag = force_element(config)
+        self.force_tag = config.force_element()
         self._template = self._packet_template()
 
     def _packet_template(self) -> str:
@@ -264,9 +251,8 @@ class _Commander:
         """Apply a correction (mm, deg); returns 1 if the correction limits cut it."""
         st = self.settings
         wanted = np.asarray(answer) if st.mode == "absolute" else self.offset + answer
-        _, total = st.limits.bounds(self.kind)
-        self.offset = np.clip(wanted, -total, total)
-        return int(not np.array_equal(self.offset, wanted))
+        self.offset, hit = st.limits.clamp(self.kind, self.offset, wanted)
+        return int(hit)
 
     def reference(self) -> CartesianReference | JointReference:
         """The servo reference for this cycle."""

@@ -97,7 +97,7 @@ def parse_robot_packet(data: bytes, config: RsiConfig) -> RobotPacket:
     if len(data) > MAX_PACKET_BYTES:
         raise PacketError(f"packet of {len(data)} bytes (at most {MAX_PACKET_BYTES})")
     try:
-        root = SafeET.fromstring(data)
+        root = SafeET.fromstring(data, forbid_dtd=True)
     except Exception as e:  # expat and defusedxml raise several unrelated types
         raise PacketError(f"not acceptable XML: {type(e).__name__}: {e}") from e
     if root.tag != "Rob":
@@ -179,7 +179,7 @@ def parse_sensor_packet(data: bytes, config: RsiConfig) -> tuple[int, tuple[floa
     if len(data) > MAX_PACKET_BYTES:
         raise PacketError(f"answer of {len(data)} bytes (at most {MAX_PACKET_BYTES})")
     try:
-        root = SafeET.fromstring(data)
+        root = SafeET.fromstring(data, forbid_dtd=True)
     except Exception as e:  # expat and defusedxml raise several unrelated types
         raise PacketError(f"not acceptable XML: {type(e).__name__}: {e}") from e
     if root.tag != "Sen":
