@@ -179,15 +179,19 @@ def main() -> None:
           f"real-time factor {5.0 / wall:.1f}x")  # fmt: skip
     results["simulation_s"] = wall
 
-    import rtb_loop
+    try:
+        import rtb_loop
 
-    t0 = time.perf_counter()
-    rtb_loop.run(compare)
-    rtb_wall = time.perf_counter() - t0
-    ours = simulation("cmffc-critical", 1) if compare == 5.0 else _short(compare)
-    print(f"Same loop on roboticstoolbox-python ({compare:g} s simulated): {rtb_wall:.2f} s; "
-          f"cmffc {ours:.3f} s; ratio {rtb_wall / ours:.0f}x")  # fmt: skip
-    results["rtb_ratio"] = rtb_wall / ours
+        t0 = time.perf_counter()
+        rtb_loop.run(compare)
+        rtb_wall = time.perf_counter() - t0
+    except ImportError:
+        print("Same loop on roboticstoolbox-python: skipped (pip install -e '.[test]' first)")
+    else:
+        ours = simulation("cmffc-critical", 1) if compare == 5.0 else _short(compare)
+        print(f"Same loop on roboticstoolbox-python ({compare:g} s simulated): {rtb_wall:.2f} s;"
+              f" cmffc {ours:.3f} s; ratio {rtb_wall / ours:.0f}x")  # fmt: skip
+        results["rtb_ratio"] = rtb_wall / ours
 
     floor, counts = pinocchio_floor("cmffc-critical")
     calls = sum(counts.values())
