@@ -17,6 +17,8 @@ a run with no late answers reproduces the simulator at ``dt`` = the RSI cycle.
 from __future__ import annotations
 
 import socket
+import struct
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -135,15 +137,27 @@ class RobotEmulator:
 
     def _wait_answer(self, sock: socket.socket, ipoc: int, deadline: float,
                      report: EmulatorReport) -> tuple[float, ...] | None:  # fmt: skip
+        """The answer to ``ipoc`` that arrived before ``deadline`` (perf_counter s), or None.
+
+        An answer is judged by its kernel arrival time where the system gives it (Linux
+        SO_TIMESTAMPNS), so that the emulator's own scheduling delays are not blamed on
+        the external system; otherwise by when the emulator reads it.
+        """
+        deadline_wall = time.time() + (deadline - time.perf_counter())
         while True:
             remaining = deadline - time.perf_counter()
-            if remaining <= 0:
-                return None
-            sock.settimeout(remaining)
             try:
-                data = sock.recv(65535)
-            except TimeoutError:
+                if remaining > 0:
+                    sock.settimeout(remaining)
+                else:
+                    sock.setblocking(False)  # only what has already arrived
+                data, ancillary, _, _ = sock.recvmsg(65535, 64)
+            except (TimeoutError, BlockingIOError):
                 return None
+            arrival = _arrival(ancillary)
+            if (arrival if arrival is not None else time.time()) > deadline_wall:
+                report.stale += 1  # came after the deadline: RSI rejects it
+                continue
             try:
                 answer_ipoc, correction = parse_sensor_packet(data, self.config)
             except PacketError:
@@ -166,6 +180,7 @@ class RobotEmulator:
         delay = in_a_row = 0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((self.target[0], 0))
+        _timestamped(sock)
         self._warm_up()
         next_time = time.perf_counter()
         try:
@@ -221,6 +236,23 @@ class RobotEmulator:
         for _ in range(self.ticks):
             tau = self.servo.torque(ref, robot.state(self._y[:n], self._y[n:]))  # type: ignore[arg-type]
             self._y = self.plant.advance(self._y, tau, h, 1)
+
+
+_SO_TIMESTAMPNS = 35  # Linux; Python's socket module does not name it
+
+
+def _timestamped(sock: socket.socket) -> None:
+    if sys.platform.startswith("linux"):
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+
+
+def _arrival(ancillary: list[tuple[int, int, bytes]]) -> float | None:
+    """Kernel arrival time [s since the epoch] from SO_TIMESTAMPNS data, if any."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+            seconds, nanoseconds = struct.unpack("qq", data[:16])
+            return float(seconds + nanoseconds * 1e-9)
+    return None
 
 
 def _wait_until(when: float) -> int:
