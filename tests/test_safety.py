@@ -25,6 +25,7 @@ class Scripted:
     def __init__(self) -> None:
         self.damping = np.full(6, 20.0)
         self.next = np.zeros(3)
+        self.position = np.zeros(3)
         self.rebased: list[np.ndarray] = []
         self.steps = 0
 
@@ -37,11 +38,15 @@ class Scripted:
 
     def step(self, sample):
         self.steps += 1
-        ref = CartesianReference(self.next.copy(), np.eye(3), np.zeros(6), np.zeros(6))
+        velocity = np.zeros(6)
+        velocity[:3] = (self.next - self.position) / DT  # Eq. (9) from the last command
+        ref = CartesianReference(self.next.copy(), np.eye(3), velocity, np.zeros(6))
+        self.position = self.next.copy()
         return Command("force", self.damping, np.zeros(6), np.zeros(3), cartesian=ref)
 
-    def rebase(self, position, rotation):
+    def rebase(self, position, rotation, velocity=None):
         self.rebased.append(position.copy())
+        self.position = position.copy()
 
 
 def _guard():

@@ -135,16 +135,21 @@ class CartesianCmffc(_CmffcBase):
         """The last commanded tool position [m] and rotation matrix."""
         return self._position, self._rotation
 
-    def rebase(self, position: np.ndarray, rotation: np.ndarray) -> None:
+    def rebase(
+        self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None
+    ) -> None:
         """Continue the recursion of Eq. (6) from this command instead of the computed one.
 
         A safety guard calls it after limiting or holding a command, so that X(k-1) is
-        what was really commanded (no wind-up).
+        what was really commanded (no wind-up), and so that the next finite difference of
+        Eqs. (9)-(10) starts from it; ``velocity`` [m/s; rad/s] is the command's velocity
+        (zero if not given).
         """
         self._position, self._rotation = position.copy(), rotation.copy()
         self._offset = np.empty(6)
         self._offset[:3] = position - self._desired.position
         self._offset[3:] = pin.log3(rotation @ self._desired.rotation.T)
+        self._velocity = np.zeros(6) if velocity is None else velocity.copy()
 
     def step(self, sample: Sample) -> Command:
         """The position command for one sample (Eqs. 6, 9, 10)."""

@@ -11,6 +11,8 @@ model the closed loop is Eq. (13):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -69,7 +71,7 @@ class Hcc:
         """
         state = self.robot.state(sample.q, sample.qd)
         force = sample.wrench
-        if force is None or not np.all(np.isfinite(force)):
+        if force is None or not math.isfinite(sum(force.tolist())):
             self.faults += 1
             return self._brake(state)
         phase = self.supervisor.update(sample.t, force)

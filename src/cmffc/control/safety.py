@@ -52,7 +52,9 @@ class _Rebasable(Protocol):
 
     def step(self, sample: Sample) -> Command: ...
 
-    def rebase(self, position: np.ndarray, rotation: np.ndarray) -> None: ...
+    def rebase(
+        self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None
+    ) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -137,60 +139,71 @@ class Guard:
         if len(self.events) < self.limits.max_events:
             self.events.append((t, kind, detail))
 
-    def _sensor_problem(self, wrench: np.ndarray | None) -> str:
+    def _sensor_problem(self, wrench: np.ndarray | None) -> tuple[str, float]:
+        """What is wrong with the reading ("" if nothing) and its force magnitude [N]."""
         if wrench is None:
-            return "no force reading"
-        if wrench.shape != (6,) or not np.all(np.isfinite(wrench)):
-            return "non-finite force reading"
-        top = self.limits.max_force_reading
-        magnitude = float(np.abs(wrench[:3]).max())  # compared first: no overflow when squared
-        if magnitude <= top:
-            magnitude = math.sqrt(float(wrench[:3] @ wrench[:3]))
-        if magnitude > top:
-            return f"force reading {magnitude:.3g} N above {self.limits.max_force_reading:g} N"
-        return ""
+            return "no force reading", 0.0
+        if wrench.shape != (6,):
+            return f"force reading of shape {wrench.shape}", 0.0
+        # plain floats: a NaN or an overflow shows up in the sums, without numpy warnings
+        fx, fy, fz, mx, my, mz = wrench.tolist()
+        force2 = fx * fx + fy * fy + fz * fz
+        if not math.isfinite(force2 + mx * mx + my * my + mz * mz):
+            return "non-finite force reading", 0.0
+        force = math.sqrt(force2)
+        if force > self.limits.max_force_reading:
+            return f"force reading {force:.3g} N above {self.limits.max_force_reading:g} N", force
+        return "", force
 
     def step(self, sample: Sample) -> Command:
         """A safe command for one sample."""
         wrench = sample.wrench
-        problem = self._sensor_problem(wrench)
+        problem, force = self._sensor_problem(wrench)
         if problem or wrench is None:
             self._report(sample.t, SENSOR_FAULT, problem)
             return self._emit(self._last.position, self._last.rotation, SENSOR_FAULT)
-        force = math.sqrt(float(wrench[:3] @ wrench[:3]))
         if force > self.limits.force_limit:
             self._report(sample.t, FORCE_LIMIT, f"contact force {force:.3g} N")
             away = wrench[:3] / force * (self.limits.backoff_speed * self.dt)
-            position = self._last.position + away
-            self.controller.rebase(position, self._last.rotation)
-            return self._emit(position, self._last.rotation, FORCE_LIMIT)
+            return self._emit(self._last.position + away, self._last.rotation, FORCE_LIMIT)
         command = self.controller.step(sample)
         self._last_command = command
         ref = command.cartesian
-        if ref is None or not (np.all(np.isfinite(ref.position))
-                               and np.all(np.isfinite(ref.rotation))):  # fmt: skip
+        if ref is None or not math.isfinite(float(ref.velocity @ ref.velocity)):
+            # the velocity is a difference of the pose: non-finite if any part of it is
             self._report(sample.t, BAD_COMMAND, "the controller's command is not finite")
-            self.controller.rebase(self._last.position, self._last.rotation)
             return self._emit(self._last.position, self._last.rotation, BAD_COMMAND)
-        return self._limited(sample.t, ref)
+        return self._limited(sample.t, command, ref)
 
-    def _limited(self, t: float, ref: CartesianReference) -> Command:
-        last, lim = self._last, self.limits
-        step = ref.position - last.position
-        turn = pin.log3(ref.rotation @ last.rotation.T)
-        length = math.sqrt(float(step @ step))
-        angle = math.sqrt(float(turn @ turn))
+    def _limited(self, t: float, command: Command, ref: CartesianReference) -> Command:
+        """``command`` itself when within the limits; else the nearest pose that is.
+
+        The inner controller's velocity is the backward difference from the last emitted
+        pose (the guard rebases it whenever it changes a command), so the step and the
+        turn of this sample are its velocity times Δt: no second difference is needed.
+        """
+        lim, dt = self.limits, self.dt
+        vx, vy, vz, wx, wy, wz = ref.velocity.tolist()
+        length = math.sqrt(vx * vx + vy * vy + vz * vz) * dt
+        angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
         if length <= lim.max_step and angle <= lim.max_rotation_step:
-            return self._emit(ref.position, ref.rotation, OK)
+            self._last, self._velocity = ref, ref.velocity
+            return command
+        last = self._last
+        step = ref.position - last.position
+        turn = ref.velocity[3:] * dt
         position = last.position + step * min(1.0, lim.max_step / max(length, 1e-300))
         turn = turn * min(1.0, lim.max_rotation_step / max(angle, 1e-300))
         rotation = pin.exp3(turn) @ last.rotation
         self._report(t, STEP_LIMIT, f"step {length:.3g} m, {angle:.3g} rad")
-        self.controller.rebase(position, rotation)
         return self._emit(position, rotation, STEP_LIMIT)
 
     def _emit(self, position: np.ndarray, rotation: np.ndarray, status: str) -> Command:
-        """The command at this pose, with the velocity and acceleration of Eqs. (9)-(10)."""
+        """A command the guard made, with the velocity and acceleration of Eqs. (9)-(10).
+
+        The inner controller is rebased onto it, so that its recursion (and its next
+        difference) continue from what was really commanded.
+        """
         last = self._last
         velocity = np.empty(6)
         velocity[:3] = (position - last.position) / self.dt
@@ -198,6 +211,7 @@ class Guard:
         acceleration = (velocity - self._velocity) / self.dt
         self._velocity = velocity
         self._last = CartesianReference(position, rotation, velocity, acceleration)
+        self.controller.rebase(position, rotation, velocity)
         base = self._last_command
         if base is None:  # a fault before the inner controller's first command
             return Command("approach", self.controller.damping, np.ones(6), position,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -70,7 +71,8 @@ def reading(sample: Sample, who: str) -> np.ndarray:
     :class:`cmffc.control.safety.Guard` to ride through sensor faults instead.
     """
     wrench = sample.wrench
-    if wrench is None or not np.all(np.isfinite(wrench)):
+    # the sum of plain floats is NaN or infinite if any element is (and cheap)
+    if wrench is None or not math.isfinite(sum(wrench.tolist())):
         raise SensorFault(
             f"{who} got {'no force reading' if wrench is None else 'a non-finite force reading'}"
             f" at t = {sample.t:.3f} s; wrap it in cmffc.control.safety.Guard to hold instead"
