@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -42,18 +43,23 @@ def simulated(case_text: str, cycle: float, duration: float) -> np.ndarray:
     return build(spec.model_copy(update={"simulation": sim})).run().force_x
 
 
+def cpu(index: int) -> list[str]:
+    """Pin each process to a core of its own where there are two."""
+    return ["--cpu", str(index)] if len(os.sched_getaffinity(0)) >= 2 else []
+
+
 def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, duration: float):
     port = free_port()
     common = ["--config", config, "--cycle", str(cycle_ms), "--mode", mode]
     client = subprocess.Popen(
-        [*CLI, "rsi", scenario, *common, "--listen", f"127.0.0.1:{port}", "--cpu", "1",
+        [*CLI, "rsi", scenario, *common, "--listen", f"127.0.0.1:{port}", *cpu(1),
          "--out", str(tmp_path / "c")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     time.sleep(1.5)  # let the client bind before the robot starts sending
     emulator = subprocess.run(
         [*CLI, "emulate-rsi", "--scenario", scenario, *common, "--target", f"127.0.0.1:{port}",
-         "--duration", str(duration), "--cpu", "0", "--out", str(tmp_path / "e")],
+         "--duration", str(duration), *cpu(0), "--out", str(tmp_path / "e")],
         capture_output=True, text=True, timeout=duration + 30,
     )  # fmt: skip
     out, _ = client.communicate(timeout=30)
