@@ -54,12 +54,13 @@ def claims(s: dict[str, Summary], fd: float = 1.0) -> list[Claim]:
               obs(hk)),
         Claim("Fig. 7", "CMFFC, constant Bd: oscillation and loss of contact just after contact, "
               "later converges to Fd", ">= 1 contact loss, >= 2 oscillations, late p-p < 0.02 Fd"
-              " and |steady-state error| < 0.02 Fd",
+              " and abs(steady-state error) < 0.02 Fd",
               cc.contact_losses >= 1 and cc.oscillations >= 2
               and cc.late_peak_to_peak < 0.02 * fd and abs(cc.steady_state_error) < 0.02 * fd,
               obs(cc)),
         Claim("Fig. 8", "CMFFC, critical Bd: no overshoot, no oscillation, converges to Fd",
-              "overshoot < 2 %, <= 1 oscillation, no contact loss, |steady-state error| < 0.02 Fd",
+              "overshoot < 2 %, <= 1 oscillation, no contact loss, abs(steady-state error)"
+              " < 0.02 Fd",
               ck.overshoot_percent < 2 and ck.oscillations <= 1 and ck.contact_losses == 0
               and abs(ck.steady_state_error) < 0.02 * fd, obs(ck)),
         Claim("Figs. 6, 9", "the critical damping follows the pose", "damping range > 0 in both",
