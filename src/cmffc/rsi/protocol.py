@@ -88,20 +88,26 @@ class RobotPacket:
         return np.radians(self.values[name])
 
 
+def _root(data: bytes, tag: str, what: str):  # type: ignore[no-untyped-def]
+    """The root element of a datagram, checked for size, safety and its name."""
+    if len(data) > MAX_PACKET_BYTES:
+        raise PacketError(f"{what} of {len(data)} bytes (at most {MAX_PACKET_BYTES})")
+    try:
+        root = SafeET.fromstring(data, forbid_dtd=True)
+    except Exception as e:  # expat and defusedxml raise several unrelated types
+        raise PacketError(f"not acceptable XML: {type(e).__name__}: {e}") from e
+    if root.tag != tag:
+        raise PacketError(f"root element <{root.tag}>, expected <{tag}>")
+    return root
+
+
 def parse_robot_packet(data: bytes, config: RsiConfig) -> RobotPacket:
     """Parse and check a ``<Rob>`` datagram against the configuration's ``SEND`` layout.
 
     Raises:
         PacketError: the datagram is not an acceptable robot packet (see module doc).
     """
-    if len(data) > MAX_PACKET_BYTES:
-        raise PacketError(f"packet of {len(data)} bytes (at most {MAX_PACKET_BYTES})")
-    try:
-        root = SafeET.fromstring(data, forbid_dtd=True)
-    except Exception as e:  # expat and defusedxml raise several unrelated types
-        raise PacketError(f"not acceptable XML: {type(e).__name__}: {e}") from e
-    if root.tag != "Rob":
-        raise PacketError(f"root element <{root.tag}>, expected <Rob>")
+    root = _root(data, "Rob", "packet")
     values: dict[str, tuple[float, ...]] = {}
     ipoc = None
     for child in root:
@@ -176,14 +182,7 @@ def parse_sensor_packet(data: bytes, config: RsiConfig) -> tuple[int, tuple[floa
     Raises:
         PacketError: not an acceptable answer for ``config``.
     """
-    if len(data) > MAX_PACKET_BYTES:
-        raise PacketError(f"answer of {len(data)} bytes (at most {MAX_PACKET_BYTES})")
-    try:
-        root = SafeET.fromstring(data, forbid_dtd=True)
-    except Exception as e:  # expat and defusedxml raise several unrelated types
-        raise PacketError(f"not acceptable XML: {type(e).__name__}: {e}") from e
-    if root.tag != "Sen":
-        raise PacketError(f"root element <{root.tag}>, expected <Sen>")
+    root = _root(data, "Sen", "answer")
     name, _ = config.correction()
     element = root.find(name)
     text = root.findtext("IPOC")
