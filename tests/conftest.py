@@ -30,3 +30,19 @@ def random_poses(robot, rng: np.random.Generator, count: int, margin: float = 0.
     """Joint angles drawn uniformly inside the joint limits, `margin` rad from each end."""
     lo, hi = robot.lower_limits + margin, robot.upper_limits - margin
     return lo + (hi - lo) * rng.random((count, robot.n))
+
+
+def assert_close(actual, expected, rel: float = 1e-12, what: str = "") -> None:
+    """``max|actual - expected| <= rel * max|expected|``: a tolerance scaled to the quantity.
+
+    For two code paths that compute the same number (Pinocchio's fused and single passes,
+    expm and exp, ...): they round differently on different CPUs, so a comparison is only
+    meaningful relative to the size of the quantity, never element by element or exact.
+    """
+    actual, expected = np.asarray(actual, dtype=float), np.asarray(expected, dtype=float)
+    scale = float(np.max(np.abs(expected))) if expected.size else 0.0
+    error = float(np.max(np.abs(actual - expected))) if expected.size else 0.0
+    assert actual.shape == expected.shape, f"{what}: shapes {actual.shape} != {expected.shape}"
+    assert error <= rel * max(scale, np.finfo(float).tiny), (
+        f"{what}: largest difference {error:.3g} > {rel:g} x {scale:.3g}"
+    )

@@ -9,6 +9,7 @@ import scipy.signal
 
 from cmffc import ConfigError
 from cmffc.control import CriticalDamping, compliance_step, critical_damping, discretise
+from conftest import assert_close
 
 
 def test_discretisation_equals_scipy_matrix_exponential_and_zoh_input_matrix():
@@ -19,13 +20,12 @@ def test_discretisation_equals_scipy_matrix_exponential_and_zoh_input_matrix():
     a = np.diag(-kd / bd)
     b = np.diag(1.0 / bd)
     ad, bd_, *_ = scipy.signal.cont2discrete((a, b, np.eye(6), np.zeros((6, 6))), dt, "zoh")
-    np.testing.assert_allclose(np.diag(phi), scipy.linalg.expm(a * dt), atol=1e-15)
-    np.testing.assert_allclose(np.diag(phi), ad, atol=1e-14)
-    np.testing.assert_allclose(np.diag(gamma), bd_, atol=1e-16)
+    assert_close(np.diag(phi), scipy.linalg.expm(a * dt), rel=1e-12, what="phi vs expm")
+    assert_close(np.diag(phi), ad, rel=1e-12, what="phi vs cont2discrete")
+    assert_close(np.diag(gamma), bd_, rel=1e-12, what="gamma vs cont2discrete")
     # Eq. (5)'s closed form (e^{A dt} - I) A^{-1} B is the same matrix
-    np.testing.assert_allclose(
-        (scipy.linalg.expm(a * dt) - np.eye(6)) @ np.linalg.solve(a, b), np.diag(gamma), atol=1e-16
-    )
+    closed = (scipy.linalg.expm(a * dt) - np.eye(6)) @ np.linalg.solve(a, b)
+    assert_close(closed, np.diag(gamma), rel=1e-12, what="Eq. (5)")
 
 
 def test_exact_discretisation_equals_the_analytic_first_order_step_response():
@@ -35,7 +35,7 @@ def test_exact_discretisation_equals_the_analytic_first_order_step_response():
         x = compliance_step(x, force, bd, kd, dt)
         t = k * dt
         analytic = force / kd * (1.0 - np.exp(-kd / bd * t))
-        np.testing.assert_allclose(x, analytic, rtol=1e-12, atol=1e-18)
+        assert_close(x, analytic, rel=1e-12, what=f"step {k}")
 
 
 def test_positive_exponent_printed_in_eq7_would_diverge():

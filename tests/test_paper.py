@@ -103,7 +103,7 @@ def test_reproduce_writes_csvs_figures_summary_and_report(tmp_path):
         with (out / f"{case}.csv").open() as fh:
             rows = list(csv.DictReader(fh))
         assert len(rows) == 500
-        assert {"t", "force_x", "damping_x", "mode", "x_command", "x_actual"} <= set(rows[0])
+        assert {"t", "contact_force", "damping_x", "mode", "command_x", "actual_x"} <= set(rows[0])
     for n in range(4, 10):
         assert (out / f"fig{n}.png").stat().st_size > 10_000
     report = (out / "REPORT.md").read_text()

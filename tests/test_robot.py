@@ -13,7 +13,7 @@ import pytest
 from cmffc import ConfigError, ModelError, Robot, SingularityError
 from cmffc.robot import singularity_measure
 from cmffc.robots import puma560
-from conftest import random_poses
+from conftest import assert_close, random_poses
 
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
@@ -149,15 +149,13 @@ def test_state_gives_the_same_numbers_as_the_single_queries(any_robot, rng):
     for q in random_poses(any_robot, rng, 5):
         qd = rng.uniform(-2, 2, any_robot.n)
         s = any_robot.state(q, qd)
-        np.testing.assert_array_equal(s.pose, any_robot.pose(q))
-        np.testing.assert_allclose(s.jacobian, any_robot.jacobian(q), atol=1e-14)
-        np.testing.assert_allclose(
-            s.jacobian_dot_qdot, any_robot.jacobian_dot_qdot(q, qd), atol=1e-14
-        )
-        np.testing.assert_allclose(s.inertia, any_robot.inertia(q), atol=1e-14)
-        np.testing.assert_allclose(s.coriolis, any_robot.coriolis(q, qd), atol=1e-12)
-        np.testing.assert_allclose(s.gravity, any_robot.gravity(q), atol=1e-14)
-        np.testing.assert_allclose(s.cartesian_inertia, any_robot.cartesian_inertia(q), rtol=1e-12)
+        assert_close(s.pose, any_robot.pose(q), what="pose")
+        assert_close(s.jacobian, any_robot.jacobian(q), what="J")
+        assert_close(s.jacobian_dot_qdot, any_robot.jacobian_dot_qdot(q, qd), what="Jdot qd")
+        assert_close(s.inertia, any_robot.inertia(q), what="M")
+        assert_close(s.coriolis, any_robot.coriolis(q, qd), rel=1e-10, what="H")
+        assert_close(s.gravity, any_robot.gravity(q), what="G")
+        assert_close(s.cartesian_inertia, any_robot.cartesian_inertia(q), rel=1e-10, what="Mx")
 
 
 def test_cartesian_inertia_is_symmetric_positive_definite_and_inverts_operational_mobility():
@@ -249,11 +247,10 @@ def test_state_velocity_is_the_tool_twist(any_robot, rng):
     for q in random_poses(any_robot, rng, 5):
         qd = rng.uniform(-2, 2, any_robot.n)
         s = any_robot.state(q, qd)
-        np.testing.assert_allclose(s.velocity, any_robot.jacobian(q) @ qd, atol=1e-12)
+        assert_close(s.velocity, any_robot.jacobian(q) @ qd, rel=1e-12, what="J qd")
         np.testing.assert_allclose(s.jacobian_inverse @ s.jacobian, np.eye(6), atol=1e-9)
-        np.testing.assert_allclose(
-            s.cartesian_inertia_diagonal, np.diag(any_robot.cartesian_inertia(q)), rtol=1e-10
-        )
+        assert_close(s.cartesian_inertia_diagonal, np.diag(any_robot.cartesian_inertia(q)),
+                     rel=1e-10, what="diag Mx")  # fmt: skip
 
 
 def test_unchecked_forward_dynamics_with_a_tool_force_equals_the_checked_one(any_robot, rng):

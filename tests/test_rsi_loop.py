@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import socket
 import subprocess
 import sys
@@ -15,10 +14,12 @@ import numpy as np
 import pytest
 
 from cmffc import paper
+from cmffc.control.types import Diagnostics
 from cmffc.rsi.cli import _scenario, _with_dt
-from cmffc.rsi.client import ClientSettings, RsiClient, TagForce
+from cmffc.rsi.client import ClientSettings, RsiClient, RsiCycle
 from cmffc.rsi.config import parse_config
 from cmffc.rsi.emulator import EmulatorSettings, RobotEmulator
+from cmffc.rsi.force import TagForce
 from cmffc.rsi.protocol import parse_sensor_packet
 from cmffc.rsi.session import CorrectionLimits
 from cmffc.scenario import build, loads
@@ -43,28 +44,42 @@ def simulated(case_text: str, cycle: float, duration: float) -> np.ndarray:
     return build(spec.model_copy(update={"simulation": sim})).run().force_x
 
 
-def cpu(index: int) -> list[str]:
-    """Pin each process to a core of its own where there are two."""
-    return ["--cpu", str(index)] if len(os.sched_getaffinity(0)) >= 2 else []
+def wait_for(condition, what: str, timeout: float = 60.0) -> None:
+    """Wait until ``condition()`` holds: a readiness signal, never a guessed sleep."""
+    give_up = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > give_up:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.002)
 
 
-def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, duration: float):
+def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, duration: float,
+             client_cycle_ms: int | None = None):  # fmt: skip
+    """Client and emulator in separate processes over loopback, in lock-step.
+
+    The emulator waits for each answer (same packets, physics and code paths otherwise),
+    so the trace is the same on an idle and on a loaded machine; the emulator starts
+    once the client has said that it listens.
+    """
     port = free_port()
-    common = ["--config", config, "--cycle", str(cycle_ms), "--mode", mode]
+    common = ["--config", config, "--mode", mode, "--lockstep"]
     client = subprocess.Popen(
-        [*CLI, "rsi", scenario, *common, "--listen", f"127.0.0.1:{port}", *cpu(1),
-         "--out", str(tmp_path / "c")],
+        [*CLI, "rsi", scenario, *common, "--cycle", str(client_cycle_ms or cycle_ms),
+         "--listen", f"127.0.0.1:{port}", "--stop-after", "2", "--out", str(tmp_path / "c")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    time.sleep(1.5)  # let the client bind before the robot starts sending
+    first = client.stdout.readline()  # printed once the socket is bound
+    assert "listening on" in first, first + client.stdout.read()
     emulator = subprocess.run(
-        [*CLI, "emulate-rsi", "--scenario", scenario, *common, "--target", f"127.0.0.1:{port}",
-         "--duration", str(duration), *cpu(0), "--out", str(tmp_path / "e")],
-        capture_output=True, text=True, timeout=duration + 30,
+        [*CLI, "emulate-rsi", "--scenario", scenario, *common, "--cycle", str(cycle_ms),
+         "--target", f"127.0.0.1:{port}", "--duration", str(duration), "--timeout", "0",
+         "--out", str(tmp_path / "e")],
+        capture_output=True, text=True, timeout=duration * 60 + 120,
     )  # fmt: skip
-    out, _ = client.communicate(timeout=30)
-    data = np.genfromtxt(tmp_path / "e" / "rsi-emulator.csv", delimiter=",", names=True)
-    return emulator, client.returncode, out, data
+    out, _ = client.communicate(timeout=120)
+    csv = tmp_path / "e" / "rsi-emulator.csv"
+    data = np.genfromtxt(csv, delimiter=",", names=True) if csv.exists() else None
+    return emulator, client.returncode, first + out, data
 
 
 def test_client_and_emulator_reproduce_the_simulator_trace_at_12_ms(tmp_path):
@@ -76,10 +91,42 @@ def test_client_and_emulator_reproduce_the_simulator_trace_at_12_ms(tmp_path):
     assert "late 0," in emulator.stdout
     assert "dropped late 0" in out
     reference = simulated(paper.scenario_text("cmffc-critical"), 0.012, 5.0)
-    assert data["force_x"].size == reference.size
+    assert data["contact_force"].size == reference.size
     # stated tolerance: 1e-4 N (numbers travel as text with 6 decimals of mm and N)
-    assert np.max(np.abs(data["force_x"] - reference)) < 1e-4
+    assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
     assert reference.max() > 1.0  # the run did press the object
+
+
+def test_a_4_ms_session_reproduces_the_simulator_trace(tmp_path):
+    emulator, code, out, data = run_pair(
+        tmp_path, "cmffc-critical", CONFIG_PATH, 4, "absolute", 2.5
+    )
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    assert np.all(data["answered"] == 1)
+    reference = simulated(paper.scenario_text("cmffc-critical"), 0.004, 2.5)
+    assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
+    assert reference.max() > 0.5
+
+
+def test_a_client_at_the_wrong_cycle_is_refused(tmp_path):
+    _emulator, code, out, _data = run_pair(
+        tmp_path, "cmffc-critical", CONFIG_PATH, 12, "absolute", 1.0, client_cycle_ms=4
+    )
+    assert code == 2, out
+    assert "advances by 12 ms" in out
+    assert "--cycle 12" in out
+
+
+def test_a_client_that_never_hears_a_robot_fails():
+    port = free_port()
+    out = subprocess.run(
+        [*CLI, "rsi", "cmffc-critical", "--cycle", "12", "--listen", f"127.0.0.1:{port}",
+         "--wait", "0.3"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 1
+    assert "no robot was heard" in out.stdout
 
 
 def test_relative_corrections_give_the_same_physics(tmp_path):
@@ -90,18 +137,7 @@ def test_relative_corrections_give_the_same_physics(tmp_path):
     assert "late 0," in emulator.stdout
     reference = simulated(paper.scenario_text("cmffc-critical"), 0.012, 3.0)
     # relative corrections add each cycle's rounding (1e-6 mm): 1e-3 N over 250 cycles
-    assert np.max(np.abs(data["force_x"] - reference)) < 1e-3
-
-
-def test_a_4_ms_session_answers_nearly_every_cycle(tmp_path):
-    emulator, code, out, data = run_pair(
-        tmp_path, "cmffc-critical", CONFIG_PATH, 4, "absolute", 2.0
-    )
-    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
-    assert code == 0, out
-    # the real-time target (under 0.1 % late) is measured by benchmarks/rsi_soak.py over
-    # 10 minutes; a loaded test machine is allowed 1 % here
-    assert np.mean(data["answered"] == 0) < 0.01
+    assert np.max(np.abs(data["contact_force"] - reference)) < 1e-3
 
 
 def test_axis_corrections_drive_the_joint_space_cmffc(tmp_path):
@@ -121,7 +157,7 @@ def test_axis_corrections_drive_the_joint_space_cmffc(tmp_path):
     assert emulator.returncode == 0, emulator.stdout + emulator.stderr
     assert "axis corrections (AKorr)" in out
     reference = simulated(text, 0.012, 3.0)
-    assert np.max(np.abs(data["force_x"] - reference)) < 1e-3
+    assert np.max(np.abs(data["contact_force"] - reference)) < 1e-3
 
 
 class FakeRobot:
@@ -130,11 +166,11 @@ class FakeRobot:
     def __init__(self, port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
         self.target = ("127.0.0.1", port)
         built = _scenario("cmffc-critical", 0.012)
-        self.emulator = RobotEmulator(built, CONFIG, self.target,
-                                      EmulatorSettings(0.012, "absolute", LIMITS, 1.0))  # fmt: skip
+        self.emulator = RobotEmulator(built.robot, built.plane, built.servo, built.q0, CONFIG,
+                                      self.target, EmulatorSettings(0.012, "absolute", LIMITS,
+                                                                    1.0))  # fmt: skip
         self.q = built.q0
         self.pose = built.robot.pose(built.q0)
 
@@ -144,48 +180,83 @@ class FakeRobot:
     def send(self, data: bytes) -> None:
         self.sock.sendto(data, self.target)
 
-    def answer(self) -> int | None:
+    def answer(self) -> int:
+        """The next answer's IPOC (waiting as long as a loaded machine may need)."""
+        self.sock.settimeout(60.0)
+        return parse_sensor_packet(self.sock.recv(65535), CONFIG)[0]
+
+    def nothing_waiting(self) -> bool:
+        """No answer has arrived (checked once the client has handled what was sent)."""
+        self.sock.setblocking(False)
         try:
-            return parse_sensor_packet(self.sock.recv(65535), CONFIG)[0]
-        except TimeoutError:
-            return None
+            self.sock.recv(65535)
+        except BlockingIOError:
+            return True
+        return False
+
+
+class Gate:
+    """Wraps a controller so that a test can hold one cycle while it sends more packets."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.output = inner, inner.output
+        self.armed, self.entered, self.release = False, threading.Event(), threading.Event()
+
+    def reset(self, sample):
+        self.inner.reset(sample)
+
+    def diagnostics(self) -> Diagnostics:
+        return self.inner.diagnostics()
+
+    def step(self, sample):
+        if self.armed:
+            self.armed = False
+            self.entered.set()
+            self.release.wait(60.0)
+        return self.inner.step(sample)
 
 
 def start_client(**overrides):
     port = free_port()
     built = _scenario("cmffc-critical", 0.012)
-    settings = ClientSettings(
-        0.012, "absolute", LIMITS, stop_after=0.5, wait_first=5.0, **overrides
-    )
-    client = RsiClient(built, CONFIG, ("127.0.0.1", port), settings, TagForce(CONFIG))
+    settings = ClientSettings(0.012, "absolute", LIMITS, stop_after=0.5, wait_first=60.0,
+                              **overrides)  # fmt: skip
+    gate = Gate(built.controller)
+    logic = RsiCycle(gate, built.robot, built.q0, CONFIG, settings, TagForce(CONFIG),
+                     built.plane.normal)  # fmt: skip
+    client = RsiClient(logic, ("127.0.0.1", port))
     result = {}
     thread = threading.Thread(target=lambda: result.setdefault("report", client.run()))
     thread.start()
-    time.sleep(0.2)
-    return FakeRobot(port), thread, result
+    assert client.ready.wait(60.0)
+    return FakeRobot(port), thread, result, client, gate
 
 
 def test_faulty_packets_are_survived_and_counted():
-    robot, thread, result = start_client()
+    robot, thread, result, client, gate = start_client()
     robot.send(robot.packet(1000))
     assert robot.answer() == 1000
-    for bad in (b"\x00garbage", b"<Rob>" + b"<a>" * 30 + b"</a>" * 30 + b"<IPOC>1</IPOC></Rob>",
-                b'<!DOCTYPE r [<!ENTITY a "b">]><Rob><IPOC>&a;</IPOC></Rob>'):  # fmt: skip
-        robot.send(bad)  # malformed, too deep, entities: each one cycle apart
-        time.sleep(0.03)
+    bad = (b"\x00garbage", b"<Rob>" + b"<a>" * 30 + b"</a>" * 30 + b"<IPOC>1</IPOC></Rob>",
+           b'<!DOCTYPE r [<!ENTITY a "b">]><Rob><IPOC>&a;</IPOC></Rob>')  # fmt: skip
+    for count, packet in enumerate(bad, 1):  # malformed, too deep, entities: one at a time
+        robot.send(packet)
+        wait_for(lambda c=count: client.report.malformed == c, "the client to reject it")
     robot.send(robot.packet(1012))
     assert robot.answer() == 1012  # still serving after malformed packets
-    for old in (1012, 1000):  # duplicated, then reordered (older than answered)
+    for count, old in enumerate((1012, 1000), 1):  # duplicated, then reordered (older)
         robot.send(robot.packet(old))
-        time.sleep(0.03)
-    assert robot.answer() is None
+        wait_for(lambda c=count: client.report.out_of_order == c, "the client to ignore it")
+    assert robot.nothing_waiting()
+    gate.armed = True
     robot.send(robot.packet(1060))  # four packets lost: answered, time from IPOC
-    assert robot.answer() == 1060
-    for ipoc in (1072, 1084, 1096):  # a burst: only the newest is answered
+    assert gate.entered.wait(60.0)
+    for ipoc in (1072, 1084, 1096):  # a burst while the client computes 1060
         robot.send(robot.packet(ipoc))
-    assert robot.answer() == 1096
-    assert robot.answer() is None
-    thread.join(timeout=5)  # the robot stops sending: the client ends by itself
+    gate.release.set()
+    assert robot.answer() == 1060
+    assert robot.answer() == 1096  # only the newest of the burst is answered
+    thread.join(timeout=60)  # the robot stops sending: the client ends by itself
+    assert robot.nothing_waiting()
     report = result["report"]
     assert report.malformed == 3
     assert report.out_of_order == 2
@@ -196,24 +267,25 @@ def test_faulty_packets_are_survived_and_counted():
 
 
 def test_an_answer_that_misses_its_deadline_is_never_sent():
-    robot, thread, result = start_client(margin=0.012)  # every answer is too late
-    for ipoc in (1000, 1012, 1024):
+    robot, thread, result, client, _gate = start_client(margin=0.012)  # every answer is late
+    for count, ipoc in enumerate((1000, 1012, 1024), 1):
         robot.send(robot.packet(ipoc))
-        assert robot.answer() is None
-    thread.join(timeout=5)
+        wait_for(lambda c=count: client.report.dropped_late == c, "the client to drop it")
+        assert robot.nothing_waiting()
+    thread.join(timeout=60)
     assert result["report"].dropped_late == 3
     assert result["report"].answered == 0
 
 
 def test_a_robot_far_from_the_scenario_start_is_refused():
-    robot, thread, _result = start_client()
+    robot, thread, _result, _client, _gate = start_client()
     robot.q = robot.q + np.radians([5.0, 0, 0, 0, 0, 0])
     errors = []
     original = threading.excepthook
     threading.excepthook = lambda args: errors.append(args.exc_value)
     try:
         robot.send(robot.packet(1000))
-        thread.join(timeout=5)
+        thread.join(timeout=60)
     finally:
         threading.excepthook = original
     assert errors
@@ -236,25 +308,24 @@ def test_the_emulator_enforces_its_correction_limits():
     port = free_port()
     answers = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     answers.bind(("127.0.0.1", port))
-    answers.settimeout(2.0)
+    answers.settimeout(60.0)
     built = _scenario("cmffc-critical", 0.012)
     tight = CorrectionLimits(per_cycle_mm=3.0, per_cycle_deg=0.7, total_mm=2.0, total_deg=1.0)
-    emulator = RobotEmulator(built, CONFIG, ("127.0.0.1", port),
-                             EmulatorSettings(0.012, "absolute", tight, 0.6))  # fmt: skip
+    settings = EmulatorSettings(0.012, "absolute", tight, 0.6, lockstep=True)
+    emulator = RobotEmulator(
+        built.robot, built.plane, built.servo, built.q0, CONFIG, ("127.0.0.1", port), settings
+    )
     result = {}
     thread = threading.Thread(target=lambda: result.setdefault("r", emulator.run()))
     thread.start()
     try:
-        while thread.is_alive():
-            try:
-                data, addr = answers.recvfrom(65535)
-            except TimeoutError:
-                break
+        for _ in range(50):  # the 0.6-s run's 50 cycles, each answered in lock-step
+            data, addr = answers.recvfrom(65535)
             ipoc = data.split(b"<IPOC>")[1].split(b"<")[0].decode()
             answers.sendto(f'<Sen Type="cmffc"><RKorr X="100" Y="0" Z="0" A="0" B="0" C="0"/>'
                            f"<IPOC>{ipoc}</IPOC></Sen>".encode(), addr)  # fmt: skip
     finally:
-        thread.join(timeout=10)
+        thread.join(timeout=60)
         answers.close()
     report = result["r"]
     assert report.limited > 0

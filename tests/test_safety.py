@@ -10,10 +10,10 @@ from hypothesis.extra.numpy import arrays
 
 from cmffc import ConfigError, SensorFault, paper
 from cmffc.control.safety import Guard, Limits
-from cmffc.control.types import Command, Sample
+from cmffc.control.types import Command, Diagnostics, Sample
 from cmffc.scenario import build
 from cmffc.simulate import simulate
-from cmffc.trajectory import CartesianReference
+from cmffc.spatial import CartesianReference
 
 DT = 0.01
 LIMITS = Limits(force_limit=10.0, max_step=0.0025, max_rotation_step=0.01, backoff_speed=0.01)
@@ -21,6 +21,8 @@ LIMITS = Limits(force_limit=10.0, max_step=0.0025, max_rotation_step=0.01, backo
 
 class Scripted:
     """An inner controller whose next command is set by the test."""
+
+    output = "cartesian"
 
     def __init__(self) -> None:
         self.damping = np.full(6, 20.0)
@@ -43,6 +45,9 @@ class Scripted:
         ref = CartesianReference(self.next.copy(), np.eye(3), velocity, np.zeros(6))
         self.position = self.next.copy()
         return Command("force", self.damping, np.zeros(6), np.zeros(3), cartesian=ref)
+
+    def diagnostics(self):
+        return Diagnostics()
 
     def rebase(self, position, rotation, velocity=None):
         self.rebased.append(position.copy())

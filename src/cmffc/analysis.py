@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
+from cmffc.exceptions import ConfigError
 from cmffc.results import SimulationResult
 
 __all__ = ["Summary", "summarise"]
@@ -26,8 +28,9 @@ class Summary:
         steady_state_error: mean force over the last 0.5 s minus Fd [N].
         late_peak_to_peak: peak-to-peak force over the last 2 s [N] ("slack oscillation").
         oscillations: sign changes of (F − Fd) after contact, halved (≈ oscillation count).
-        damping_min: smallest desired damping in x in contact [N·s/m].
-        damping_max: largest desired damping in x in contact [N·s/m].
+        damping_min: smallest desired damping along the (first) force axis while in
+            contact [N·s/m].
+        damping_max: largest desired damping along that axis while in contact [N·s/m].
     """
 
     contact_time: float
@@ -46,9 +49,24 @@ class Summary:
         return asdict(self)
 
 
-def summarise(result: SimulationResult, desired_force: float) -> Summary:
-    """Metrics of ``result``'s contact force against the desired force [N]."""
-    t, f = result.t, result.force_x
+def summarise(result: SimulationResult, desired_force: float | None = None) -> Summary:
+    """Metrics of ``result``'s contact force against the desired force [N].
+
+    Args:
+        result: a run.
+        desired_force: the force to judge against [N]; by default the run's own
+            :attr:`~cmffc.results.SimulationResult.desired_force`.
+
+    Raises:
+        ConfigError: no desired force is given and the run has none.
+    """
+    if desired_force is None:
+        desired_force = result.desired_force
+    if not (math.isfinite(desired_force) and desired_force > 0):
+        raise ConfigError(
+            f"desired_force = {desired_force!r} N; give a finite force > 0 (the run has none)"
+        )
+    t, f = result.t, result.contact_force
     touching = np.flatnonzero(f > 0.0)
     if touching.size == 0:
         nan = float("nan")
@@ -68,7 +86,8 @@ def summarise(result: SimulationResult, desired_force: float) -> Summary:
     error = after - desired_force
     crossings = int(np.sum(np.signbit(error[:-1]) != np.signbit(error[1:])))
     contact_modes = result.mode != "approach"
-    damping = result.damping_x[contact_modes] if np.any(contact_modes) else result.damping_x
+    along = result.damping[:, result.force_axes[0]]
+    damping = along[contact_modes] if np.any(contact_modes) else along
     return Summary(
         contact_time=float(t[first]),
         peak_force=peak,

@@ -95,30 +95,28 @@ def _check_out(out: Path, force: bool) -> None:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cmffc.analysis import summarise
-    from cmffc.plotting import plot_damping, plot_force
+    from cmffc.plotting import save_figure
     from cmffc.scenario import build, load
 
     out = Path(args.out)
     _check_out(out, args.force)
     spec, folder = load(args.file)
+    name = spec.name or Path(args.file).stem
     result = build(spec, folder).run()
     with staging(out) as tmp:
-        result.to_csv(tmp / f"{spec.name}.csv")
-        for kind, plot in (("force", plot_force), ("damping", plot_damping)):
-            ax = plot(result)
-            ax.set_title(f"{spec.name}: {kind} in x")
-            ax.figure.tight_layout()
-            ax.figure.savefig(tmp / f"{spec.name}-{kind}.png", dpi=110)
-    summary = summarise(result, spec.controller.desired_force)
+        result.to_csv(tmp / f"{name}.csv")
+        save_figure(result.plot(), tmp / f"{name}.png")
+    summary = summarise(result)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
-    for kind, count in result.meta.get("safety_counts", {}).items():
+    diagnostics = result.diagnostics
+    for kind, count in diagnostics.safety_counts.items():
         if count:
             print(f"warning: safety guard: {kind} in {count} samples")
-    floored = result.meta.get("damping_floored", 0)
-    if floored:
-        print(f"warning: the critical damping was below its floor and raised in {floored} samples")
-    print(f"wrote {out / (spec.name + '.csv')}")
+    if diagnostics.damping_floored:
+        print("warning: the critical damping was below its floor and raised in "
+              f"{diagnostics.damping_floored} samples")  # fmt: skip
+    print(f"wrote {out / (name + '.csv')} and {out / (name + '.png')}")
     return 0
 
 

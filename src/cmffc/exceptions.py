@@ -15,6 +15,7 @@ __all__ = [
     "ConfigError",
     "ModelError",
     "SensorFault",
+    "SimulationDiverged",
     "SingularityError",
 ]
 
@@ -40,7 +41,8 @@ class SingularityError(CmffcError, ArithmeticError):
     Attributes:
         q: joint angles of the pose [rad].
         measure: the singularity measure that fell below its threshold
-            (smallest singular value of the tool Jacobian).
+            (:func:`cmffc.state.singularity_measure` of the tool Jacobian, between
+            σ_min/√6 and σ_min).
         threshold: the threshold it was compared with.
     """
 
@@ -53,3 +55,25 @@ class SingularityError(CmffcError, ArithmeticError):
 
 class SensorFault(CmffcError, RuntimeError):
     """A sensor reading is missing, non-finite or outside its plausible range."""
+
+
+class SimulationDiverged(CmffcError, ArithmeticError):
+    """The simulated state became non-finite or impossibly fast: a numerical blow-up.
+
+    It is not a singularity of the arm: an integration step too long for the stiffest
+    mode of arm, servo and object, or a sampled loop that is unstable at its rate. A
+    scenario run adds the likely cause to the message (:mod:`cmffc.stability`).
+
+    Attributes:
+        t: time [s] by which the state had diverged.
+        speed: the largest joint speed then [rad/s] (NaN for a non-finite state).
+        cause: the likely cause, or ``""`` if none is known.
+    """
+
+    def __init__(self, t: float, speed: float, cause: str = "") -> None:
+        what = (
+            "became non-finite" if speed != speed else f"reached joint speeds of {speed:.3g} rad/s"
+        )
+        message = f"the simulation diverged: by t = {t:.3f} s the state {what}"
+        super().__init__(message + (f"; likely cause: {cause}" if cause else ""))
+        self.t, self.speed, self.cause = float(t), float(speed), cause

@@ -1,14 +1,23 @@
-"""Figures. The only module that imports matplotlib (lazily, with the Agg backend if none)."""
+"""Figures. The only module that imports matplotlib (lazily, with the Agg backend if none).
+
+Labels name the real axis: the contact force is along the object's normal; damping is
+along the base axis under force control (x, y, z, rx, ry, rz of the base frame).
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cmffc.results import AXES
 
 if TYPE_CHECKING:
     from cmffc.results import SimulationResult
 
-__all__ = ["paper_figures", "plot_damping", "plot_force"]
+__all__ = ["paper_figures", "plot_damping", "plot_force", "plot_result", "save_figure"]
 
 #: Paper figure number → (case, what it shows).
 FIGURES = {
@@ -19,6 +28,9 @@ FIGURES = {
     8: ("cmffc-critical", "force"),
     9: ("cmffc-critical", "damping"),
 }
+
+#: Smallest span of a damping axis, relative to its level: a 0.1 % change stays flat.
+_MIN_RELATIVE_SPAN = 0.05
 
 
 def _pyplot() -> Any:
@@ -31,35 +43,118 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_force(result: SimulationResult, ax: Any = None, desired_force: float | None = None) -> Any:
-    """Contact force in x [N] against time [s], with the desired force; returns the axes."""
+def _normal_name(normal: np.ndarray) -> str:
+    """'-x' for an axis-aligned normal, else the vector."""
+    i = int(np.argmax(np.abs(normal)))
+    if abs(abs(normal[i]) - 1.0) < 1e-9:
+        return ("-" if normal[i] < 0 else "+") + AXES[i]
+    return "(" + ", ".join(f"{v:.2f}" for v in normal) + ")"
+
+
+def _transient(result: SimulationResult) -> tuple[float, float] | None:
+    """The time window of the contact transient: first contact to settling (or +0.5 s)."""
+    touching = np.flatnonzero(result.contact_force > 0.0)
+    if touching.size == 0:
+        return None
+    start = float(result.t[touching[0]])
+    fd = result.desired_force
+    after = result.contact_force[touching[0] :]
+    end = start + 0.5
+    if math.isfinite(fd):
+        outside = np.flatnonzero(np.abs(after - fd) > 0.02 * fd)
+        if outside.size:
+            end = max(end, float(result.t[touching[0] + outside[-1]]) + 0.1)
+    end = min(end, float(result.t[-1]), start + 0.4 * float(result.t[-1] - result.t[0]))
+    return (start - 0.05 * (end - start), end) if end > start else None
+
+
+def plot_force(result: SimulationResult, ax: Any = None, desired_force: float | None = None,
+               inset: bool = True) -> Any:  # fmt: skip
+    """Contact force along the object's normal [N] against time [s]; returns the axes.
+
+    Args:
+        result: the run.
+        ax: axes to draw into (a new figure if None).
+        desired_force: the line drawn as desired [N]; default the run's.
+        inset: add a zoomed inset on the contact transient when it is a small part of the
+            run.
+    """
     plt = _pyplot()
     if ax is None:
-        _, ax = plt.subplots(figsize=(6.4, 3.6))
-    ax.plot(result.t, result.force_x, label="contact force $F_x$")
-    fd = desired_force or result.meta.get("desired_force")
-    if fd:
-        ax.axhline(fd, color="k", ls=":", lw=1, label=f"desired $F_{{dx}}$ = {fd:g} N")
+        _, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
+    ax.plot(result.t, result.contact_force, label="contact force")
+    fd = desired_force if desired_force is not None else result.desired_force
+    if math.isfinite(fd):
+        ax.axhline(fd, color="k", ls=":", lw=1, label=f"desired {fd:g} N")
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("contact force in x [N]")
+    ax.set_ylabel(f"contact force along the normal {_normal_name(result.normal)} [N]")
+    ax.set_xlim(result.t[0], result.t[-1])
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    window = _transient(result)
+    if inset and window is not None and window[1] - window[0] < 0.3 * (result.t[-1] - result.t[0]):
+        zoom = ax.inset_axes((0.55, 0.42, 0.42, 0.33))
+        keep = (result.t >= window[0]) & (result.t <= window[1])
+        zoom.plot(result.t[keep], result.contact_force[keep])
+        if math.isfinite(fd):
+            zoom.axhline(fd, color="k", ls=":", lw=1)
+        zoom.set_xlim(*window)
+        zoom.set_title("contact transient", fontsize=8)
+        zoom.tick_params(labelsize=7)
+        zoom.grid(alpha=0.3)
+        ax.indicate_inset_zoom(zoom, edgecolor="0.5")
+    return ax
+
+
+def plot_damping(result: SimulationResult, ax: Any = None, axis: int | None = None) -> Any:
+    """Desired damping in use [N·s/m] against time [s], contact modes only; returns the axes.
+
+    Args:
+        result: the run.
+        ax: axes to draw into (a new figure if None).
+        axis: the base axis (0..5); default the first axis under force control.
+    """
+    plt = _pyplot()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
+    i = result.force_axes[0] if axis is None else axis
+    contact = result.mode != "approach"
+    values = result.damping[:, i]
+    ax.plot(result.t[contact], values[contact], label=f"desired damping along base {AXES[i]}")
+    shown = values[contact] if np.any(contact) else values
+    if shown.size and np.all(np.isfinite(shown)):
+        low, high = float(shown.min()), float(shown.max())
+        middle, span = 0.5 * (low + high), high - low
+        least = _MIN_RELATIVE_SPAN * max(abs(middle), 1e-12)
+        if span < least:  # keep a tiny change from filling the axis
+            ax.set_ylim(middle - least / 2.0, middle + least / 2.0)
+    unit = "N s/m" if i < 3 else "N m s/rad"
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"damping along base {AXES[i]} [{unit}]")
     ax.set_xlim(result.t[0], result.t[-1])
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
     return ax
 
 
-def plot_damping(result: SimulationResult, ax: Any = None) -> Any:
-    """Desired damping in x in use [N·s/m] against time [s], contact modes only."""
+def plot_result(result: SimulationResult, fig: Any = None) -> Any:
+    """Force (with an inset on the contact transient) above damping, one shared time axis."""
     plt = _pyplot()
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6.4, 3.6))
-    contact = result.mode != "approach"
-    ax.plot(result.t[contact], result.damping_x[contact], label=r"desired damping $\tilde B_{dx}$")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("damping in x [N s/m]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    return ax
+    if fig is None:
+        fig = plt.figure(figsize=(7.0, 5.6), layout="constrained")
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
+    plot_force(result, ax=top)
+    top.set_xlabel("")
+    plot_damping(result, ax=bottom)
+    fig.suptitle(result.name)
+    return fig
+
+
+def save_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` (format from the suffix) and close it."""
+    fig.savefig(path, dpi=dpi)
+    _pyplot().close(fig)
+    return path
 
 
 def paper_figures(results: dict[str, SimulationResult], out: Path) -> list[Path]:
@@ -67,15 +162,14 @@ def paper_figures(results: dict[str, SimulationResult], out: Path) -> list[Path]
     plt = _pyplot()
     written = []
     for number, (case, kind) in FIGURES.items():
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
         result = results[case]
         if kind == "force":
             plot_force(result, ax=ax)
-            ax.set_title(f"Fig. {number}: contact force in x, {case}")
+            ax.set_title(f"Fig. {number}: contact force, {case}")
         else:
             plot_damping(result, ax=ax)
-            ax.set_title(f"Fig. {number}: time-varying desired damping in x, {case}")
-        fig.tight_layout()
+            ax.set_title(f"Fig. {number}: time-varying desired damping, {case}")
         path = out / f"fig{number}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)

@@ -132,7 +132,7 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
     with staging(out) as tmp:
         results = _run_all()
         summaries = {c: summarise(r, 1.0) for c, r in results.items()}
-        floored = {c: r.meta.get("damping_floored", 0) for c, r in results.items()}
+        floored = {c: r.diagnostics.damping_floored for c, r in results.items()}
         for case, result in results.items():
             result.to_csv(tmp / f"{case}.csv")
             log(f"{case}: peak {summaries[case].peak_force:.3f} N")

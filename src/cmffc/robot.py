@@ -26,6 +26,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from cmffc.exceptions import ConfigError, ModelError
+from cmffc.spatial import cartesian_error
 from cmffc.state import RobotState, cartesian_inertia_from, singularity_measure
 
 __all__ = [
@@ -85,8 +86,10 @@ class Robot:
         tool: optional 4×4 transform [m] of the tool point in ``tool_frame``.
         friction: optional joint friction added to the dynamics.
         name: a human-readable name.
-        singular_value_threshold: smallest singular value of the tool Jacobian below
-            which :meth:`cartesian_inertia` raises :class:`SingularityError`.
+        singular_value_threshold: smallest singularity measure of the tool Jacobian
+            (:func:`cmffc.state.singularity_measure`, which lies between σ_min/√6 and
+            σ_min) below which J⁻¹ and :meth:`cartesian_inertia` raise
+            :class:`SingularityError`.
 
     Raises:
         ModelError: the model has joints with more than one coordinate, or no frame
@@ -367,7 +370,7 @@ class Robot:
         pose = pin.updateFramePlacement(model, data, self._fid).homogeneous
         jdqd = pin.getFrameClassicalAcceleration(model, data, self._fid, _LWA).vector
         gravity = data.g.copy()
-        state = RobotState(
+        arrays = (
             q.copy(),
             qd.copy(),
             pose,
@@ -376,8 +379,29 @@ class Robot:
             data.M.copy(),
             data.nle - gravity,
             gravity,
-            self.singular_value_threshold,
-            pin.getFrameVelocity(model, data, self._fid, _LWA).vector,
         )
+        for array in arrays:  # one object is shared by every caller of the sample
+            array.flags.writeable = False
+        velocity = pin.getFrameVelocity(model, data, self._fid, _LWA).vector
+        velocity.flags.writeable = False
+        state = RobotState(*arrays, self.singular_value_threshold, velocity)
         self._state_key, self._state = key, state
         return state
+
+    def ik_step(self, q: npt.ArrayLike, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        r"""One Newton step of closed-loop inverse kinematics towards a tool pose.
+
+        .. math:: q' = q + J^{-1}(q)\,e,\qquad e = (p^* - p(q);\ \log(R^* R(q)^T))
+
+        Args:
+            q: joint angles to start from [rad], (n,).
+            position: wanted tool point [m], base frame, (3,).
+            rotation: wanted tool orientation, 3×3.
+
+        Raises:
+            SingularityError: ``q`` is too near a singular pose to invert J.
+        """
+        state = self.state(q, np.zeros(self.n))
+        error = cartesian_error(position, rotation, state.pose)
+        result: np.ndarray = state.q + state.jacobian_inverse @ error
+        return result

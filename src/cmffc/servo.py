@@ -7,30 +7,17 @@ computed torque. Both use the exact model (M, H, G, J, J̇q̇) of the robot.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
-from cmffc.control.types import JointReference
+from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot, RobotState
-from cmffc.trajectory import CartesianReference
+from cmffc.spatial import CartesianReference, JointReference, cartesian_error
 from cmffc.validation import positive_gains
 
-__all__ = ["ComputedTorque", "ResolvedAcceleration", "cartesian_error"]
-
-
-def cartesian_error(
-    ref_position: np.ndarray, ref_rotation: np.ndarray, pose: np.ndarray
-) -> np.ndarray:
-    r"""Pose error (position [m]; rotation vector [rad]) of a reference from ``pose``, base frame.
-
-    The rotation part is :math:`\log(R_{ref} R^T)`, the rotation that takes the tool's
-    orientation to the reference, as a base-frame rotation vector.
-    """
-    err = np.empty(6)
-    err[:3] = ref_position - pose[:3, 3]
-    err[3:] = pin.log3(ref_rotation @ pose[:3, :3].T)
-    return err
+__all__ = ["ComputedTorque", "ResolvedAcceleration", "ServoType", "make_servo", "servo_gains"]
 
 
 class ResolvedAcceleration:
@@ -86,3 +73,29 @@ class ComputedTorque:
         acc = ref.qdd + self.kv * (ref.qd - state.qd) + self.kp * (ref.q - state.q)
         tau: np.ndarray = state.inertia @ acc + state.coriolis + state.gravity
         return tau
+
+
+ServoType = Literal["resolved-acceleration", "computed-torque"]
+
+
+def servo_gains(bandwidth: float) -> tuple[float, float]:
+    """Critically damped servo gains from a bandwidth ω [rad/s]: kp = ω² [1/s²], kv = 2ω [1/s].
+
+    The one place where a scenario's ``servo.bandwidth`` becomes gains (simulator and RSI
+    emulator alike).
+    """
+    if not (np.isfinite(bandwidth) and bandwidth > 0):
+        raise ConfigError(f"servo bandwidth = {bandwidth!r} rad/s; it must be finite and > 0")
+    return bandwidth * bandwidth, 2.0 * bandwidth
+
+
+def make_servo(
+    robot: Robot, kind: ServoType, bandwidth: float
+) -> ResolvedAcceleration | ComputedTorque:
+    """The inner servo ``kind`` for ``robot`` with the gains of :func:`servo_gains`."""
+    kp, kv = servo_gains(bandwidth)
+    if kind == "resolved-acceleration":
+        return ResolvedAcceleration(robot, kp, kv)
+    if kind == "computed-torque":
+        return ComputedTorque(robot, kp, kv)
+    raise ConfigError(f"servo type {kind!r}; use 'resolved-acceleration' or 'computed-torque'")

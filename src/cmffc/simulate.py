@@ -11,6 +11,7 @@ controller nor which servo it runs.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -18,26 +19,28 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from cmffc.control.types import Command, Sample
+from cmffc.control.types import Command, Controller, Sample
 from cmffc.environment import Plane
-from cmffc.exceptions import ConfigError
+from cmffc.exceptions import ConfigError, SimulationDiverged, SingularityError
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot, RobotState
 
-__all__ = ["Controller", "Plant", "Sensor", "Servo", "Settings", "rkg_step", "simulate"]
+__all__ = [
+    "MAX_JOINT_SPEED",
+    "Controller",
+    "Plant",
+    "Sensor",
+    "Servo",
+    "Settings",
+    "rkg_step",
+    "simulate",
+]
 
 _R2 = np.sqrt(0.5)
 
-
-class Controller(Protocol):
-    """What the simulator (or a real-robot driver) needs of a controller."""
-
-    def reset(self, sample: Sample) -> None:
-        """Prepare for a run starting at ``sample``."""
-
-    def step(self, sample: Sample) -> Command:
-        """Return the command for ``sample``."""
-        ...
+#: Joint speed [rad/s] above which a run counts as diverged: some hundred times what an
+#: industrial arm can do (its fastest axes turn at about 10 rad/s).
+MAX_JOINT_SPEED = 1000.0
 
 
 Sensor = Callable[[float, np.ndarray], "np.ndarray | None"]
@@ -155,7 +158,7 @@ def simulate(
     plant = Plant(robot, plane)
     n = robot.n
     y = np.concatenate((_start(robot, q0), np.zeros(n)))
-    result = SimulationResult.allocate(name, settings.samples, n)
+    result = SimulationResult.allocate(name, settings.samples, n, plane.normal)
     h_servo = settings.dt / settings.servo_substeps
     h = h_servo / settings.integration_substeps
     for k in range(settings.samples):
@@ -166,11 +169,27 @@ def simulate(
         if k == 0:
             controller.reset(sample)
         command = controller.step(sample)
-        result.record(k, sample._replace(wrench=true), command, robot.pose(q), plane)
-        for _ in range(settings.servo_substeps):
-            tau = _torque(command, servo, robot, y[:n], y[n:])
-            y = plant.advance(y, tau, h, settings.integration_substeps)
+        result.record(k, sample._replace(wrench=true), command, robot.pose(q))
+        try:
+            for _ in range(settings.servo_substeps):
+                tau = _torque(command, servo, robot, y[:n], y[n:])
+                y = plant.advance(y, tau, h, settings.integration_substeps)
+        except SingularityError:
+            if _speed(y, n) <= MAX_JOINT_SPEED:
+                raise
+        speed = _speed(y, n)
+        if not speed <= MAX_JOINT_SPEED:
+            raise SimulationDiverged(t + settings.dt, speed)
+    result.diagnostics = controller.diagnostics()
     return result
+
+
+def _speed(y: np.ndarray, n: int) -> float:
+    """The largest joint speed [rad/s] of state ``y``; NaN if any part of it is not finite."""
+    values = y.tolist()
+    if not math.isfinite(sum(values)):
+        return math.nan
+    return float(max(abs(v) for v in values[n:]))
 
 
 def _start(robot: Robot, q0: npt.ArrayLike) -> np.ndarray:

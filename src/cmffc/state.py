@@ -32,11 +32,10 @@ def _singular_error(q: np.ndarray, measure: float, threshold: float, what: str) 
 def singularity_measure(jacobian: np.ndarray) -> float:
     r"""The singularity measure cmffc uses: :math:`\sigma_h = (\sum_i \sigma_i^{-2})^{-1/2}`.
 
-        :math:`\sigma_i` are the singular values of the 6×n tool Jacobian. For a square
-        Jacobian :math:`\sigma_h = 1/\lVert J^{-1}
-    Vert_F`, which costs no more than the
-        inverse the controllers need anyway; it bounds the smallest singular value,
-        :math:`\sigma_h \le \sigma_{min} \le \sqrt{6}\,\sigma_h`, and is 0 at a singularity.
+    :math:`\sigma_i` are the singular values of the 6×n tool Jacobian. For a square
+    Jacobian :math:`\sigma_h = 1/\lVert J^{-1}\rVert_F`, which costs no more than the
+    inverse the controllers need anyway. It is not the smallest singular value but bounds
+    it, :math:`\sigma_h \le \sigma_{min} \le \sqrt{6}\,\sigma_h`, and is 0 at a singularity.
     """
     sigma = np.linalg.svd(jacobian, compute_uv=False)
     if sigma.size < 6 or sigma[-1] <= 0.0:

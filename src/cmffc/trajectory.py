@@ -3,30 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
+from cmffc.spatial import CartesianReference
 
 __all__ = ["Approach414", "CartesianReference", "Hold"]
-
-
-class CartesianReference(NamedTuple):
-    """A reference pose with its derivatives, base frame.
-
-    Attributes:
-        position: tool point [m], (3,).
-        rotation: tool orientation, 3×3 rotation matrix.
-        velocity: (linear [m/s]; angular [rad/s]), (6,).
-        acceleration: (linear [m/s²]; angular [rad/s²]), (6,).
-    """
-
-    position: np.ndarray
-    rotation: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
 
 
 @dataclass(frozen=True)

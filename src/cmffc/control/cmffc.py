@@ -20,17 +20,18 @@ The command's velocity and acceleration are the backward differences of Eqs. (9)
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
 from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Phase, Supervisor
-from cmffc.control.types import Command, JointReference, Sample, reading
+from cmffc.control.types import Command, Diagnostics, Output, Sample, reading
 from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot
-from cmffc.servo import cartesian_error
-from cmffc.trajectory import CartesianReference
+from cmffc.spatial import CartesianReference, CommandDifferences, JointReference
 
 __all__ = ["CartesianCmffc", "JointCmffc", "compliance_step", "discretise"]
 
@@ -86,6 +87,27 @@ class _CmffcBase:
         if critical is not None and critical.law != "cmffc":
             raise ConfigError("CMFFC uses the critical damping of Eq. (18): law='cmffc'")
 
+    def diagnostics(self) -> Diagnostics:
+        """How often the critical damping was raised to its floor since :meth:`reset`."""
+        return Diagnostics(damping_floored=self.critical.floored if self.critical else 0)
+
+    def _command(
+        self,
+        phase: Phase,
+        damping: np.ndarray,
+        cartesian: CartesianReference | None = None,
+        joint: JointReference | None = None,
+    ) -> Command:
+        return Command(
+            mode=phase.mode,
+            damping=damping,
+            selection=phase.selection,
+            desired_position=phase.desired.position,
+            cartesian=cartesian,
+            joint=joint,
+            desired_force=self.supervisor.desired_force,
+        )
+
     def _damping(self, phase: Phase, sample: Sample) -> np.ndarray:
         if self.critical is None or phase.mode == APPROACH:
             return self.damping
@@ -120,20 +142,23 @@ class CartesianCmffc(_CmffcBase):
         critical: pose-following critical damping (Eq. 18), or None for constant damping.
     """
 
+    output: Output = "cartesian"
+
     def reset(self, sample: Sample) -> None:
         """Start from rest at the supervisor's initial desired pose."""
         self.supervisor.reset()
+        if self.critical is not None:
+            self.critical.floored = 0
         ref = self.supervisor.approach(sample.t)
-        self._position = ref.position.copy()
-        self._rotation = ref.rotation.copy()
+        self._differences = CommandDifferences(self.dt, ref.position, ref.rotation)
         self._offset = np.zeros(6)  # X(k-1) = x(k-1) - x_d(k-1), rotation as a vector
-        self._velocity = np.zeros(6)
         self._desired = ref
 
     @property
     def last_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The last commanded tool position [m] and rotation matrix."""
-        return self._position, self._rotation
+        d = self._differences
+        return d.position, cast(np.ndarray, d.rotation)  # a Cartesian command has one
 
     def rebase(
         self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None
@@ -145,11 +170,10 @@ class CartesianCmffc(_CmffcBase):
         Eqs. (9)-(10) starts from it; ``velocity`` [m/s; rad/s] is the command's velocity
         (zero if not given).
         """
-        self._position, self._rotation = position.copy(), rotation.copy()
         self._offset = np.empty(6)
         self._offset[:3] = position - self._desired.position
         self._offset[3:] = pin.log3(rotation @ self._desired.rotation.T)
-        self._velocity = np.zeros(6) if velocity is None else velocity.copy()
+        self._differences.rebase(position, rotation, velocity)
 
     def step(self, sample: Sample) -> Command:
         """The position command for one sample (Eqs. 6, 9, 10)."""
@@ -161,18 +185,10 @@ class CartesianCmffc(_CmffcBase):
         desired = phase.desired
         position = desired.position + offset[:3]
         rotation = pin.exp3(offset[3:]) @ desired.rotation
-        velocity = np.empty(6)
-        velocity[:3] = (position - self._position) / self.dt
-        velocity[3:] = pin.log3(rotation @ self._rotation.T) / self.dt
-        acceleration = (velocity - self._velocity) / self.dt
-        self._position, self._rotation, self._offset = position, rotation, offset
-        self._velocity, self._desired = velocity, desired
-        return Command(
-            mode=phase.mode,
-            damping=damping,
-            selection=phase.selection,
-            desired_position=desired.position,
-            cartesian=CartesianReference(position, rotation, velocity, acceleration),
+        velocity, acceleration = self._differences(position, rotation)
+        self._offset, self._desired = offset, desired
+        return self._command(
+            phase, damping, cartesian=CartesianReference(position, rotation, velocity, acceleration)
         )
 
 
@@ -187,20 +203,15 @@ class JointCmffc(_CmffcBase):
     arguments are those of :class:`CartesianCmffc`.
     """
 
+    output: Output = "joint"
+
     def reset(self, sample: Sample) -> None:
         """Start from rest at the measured joint angles."""
         self.supervisor.reset()
-        self._theta = sample.q.copy()
+        if self.critical is not None:
+            self.critical.floored = 0
         self._theta_d = sample.q.copy()
-        self._velocity = np.zeros(self.robot.n)
-
-    def _track_desired(self, desired: CartesianReference) -> np.ndarray:
-        pose = self.robot.pose(self._theta_d)
-        err = cartesian_error(desired.position, desired.rotation, pose)
-        theta_d: np.ndarray = self._theta_d + np.linalg.solve(
-            self.robot.jacobian(self._theta_d), err
-        )
-        return theta_d
+        self._differences = CommandDifferences(self.dt, sample.q)
 
     def step(self, sample: Sample) -> Command:
         """The joint position command for one sample (Eqs. 7, 9, 10 in joint space)."""
@@ -208,18 +219,13 @@ class JointCmffc(_CmffcBase):
         phase = self.supervisor.update(sample.t, wrench)
         damping = self._damping(phase, sample)
         u = self._model_input(phase, wrench)
-        theta_d = self._track_desired(phase.desired)
-        jac = self.robot.jacobian(sample.q)
-        offset = compliance_step(jac @ (self._theta - self._theta_d), u, damping,
+        # theta_d follows the desired pose by one checked inverse-kinematics step a sample
+        theta_d = self.robot.ik_step(self._theta_d, phase.desired.position, phase.desired.rotation)
+        jac = self.robot.state(sample.q, sample.qd).jacobian
+        theta_previous = self._differences.position
+        offset = compliance_step(jac @ (theta_previous - self._theta_d), u, damping,
                                  self.stiffness, self.dt)  # fmt: skip
         theta = theta_d + np.linalg.solve(jac, offset)
-        velocity = (theta - self._theta) / self.dt
-        acceleration = (velocity - self._velocity) / self.dt
-        self._theta, self._theta_d, self._velocity = theta, theta_d, velocity
-        return Command(
-            mode=phase.mode,
-            damping=damping,
-            selection=phase.selection,
-            desired_position=phase.desired.position,
-            joint=JointReference(theta, velocity, acceleration),
-        )
+        velocity, acceleration = self._differences(theta)
+        self._theta_d = theta_d
+        return self._command(phase, damping, joint=JointReference(theta, velocity, acceleration))

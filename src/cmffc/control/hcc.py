@@ -11,17 +11,15 @@ model the closed loop is Eq. (13):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import numpy.typing as npt
 
 from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Supervisor
-from cmffc.control.types import Command, Sample
+from cmffc.control.types import Command, Diagnostics, Output, Sample, wrench_problem
 from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot, RobotState
-from cmffc.servo import cartesian_error
+from cmffc.spatial import cartesian_error
 
 __all__ = ["Hcc"]
 
@@ -37,6 +35,8 @@ class Hcc:
         force_gain: :math:`K_f` per axis, > 0.
         critical: pose-following critical damping (Eq. 15), or None for constant damping.
     """
+
+    output: Output = "torque"
 
     def __init__(
         self,
@@ -61,6 +61,14 @@ class Hcc:
         """Start again in the approach mode."""
         del sample
         self.supervisor.reset()
+        self.faults = 0
+        if self.critical is not None:
+            self.critical.floored = 0
+
+    def diagnostics(self) -> Diagnostics:
+        """Sensor faults braked through and floored critical-damping samples since reset."""
+        floored = self.critical.floored if self.critical is not None else 0
+        return Diagnostics(damping_floored=floored, sensor_faults=self.faults)
 
     def step(self, sample: Sample) -> Command:
         r"""The joint torques for one sample.
@@ -71,7 +79,7 @@ class Hcc:
         """
         state = self.robot.state(sample.q, sample.qd)
         force = sample.wrench
-        if force is None or not math.isfinite(sum(force.tolist())):
+        if force is None or wrench_problem(force):
             self.faults += 1
             return self._brake(state)
         phase = self.supervisor.update(sample.t, force)
@@ -97,6 +105,7 @@ class Hcc:
             selection=s,
             desired_position=desired.position,
             torque=self._torque(state, wrench),
+            desired_force=self.supervisor.desired_force,
         )
 
     @staticmethod
@@ -116,4 +125,5 @@ class Hcc:
             desired_position=state.pose[:3, 3].copy(),
             torque=self._torque(state, -self.damping * state.velocity),
             status="sensor-fault",
+            desired_force=self.supervisor.desired_force,
         )

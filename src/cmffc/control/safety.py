@@ -23,27 +23,28 @@ Every event is counted in :attr:`Guard.counts`, listed (with its time) in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
 import pinocchio as pin
 
-from cmffc.control.types import Command, Sample
+from cmffc.control.types import Command, Diagnostics, Output, Sample, Status, wrench_problem
 from cmffc.exceptions import ConfigError
-from cmffc.trajectory import CartesianReference
+from cmffc.spatial import CartesianReference, CommandDifferences
 
 __all__ = ["Guard", "Limits"]
 
-OK = ""
-SENSOR_FAULT = "sensor-fault"
-FORCE_LIMIT = "force-limit"
-STEP_LIMIT = "step-limit"
-BAD_COMMAND = "bad-command"
+OK: Status = ""
+SENSOR_FAULT: Status = "sensor-fault"
+FORCE_LIMIT: Status = "force-limit"
+STEP_LIMIT: Status = "step-limit"
+BAD_COMMAND: Status = "bad-command"
 
 
 class _Rebasable(Protocol):
     damping: np.ndarray
+    output: Output
 
     @property
     def last_pose(self) -> tuple[np.ndarray, np.ndarray]: ...
@@ -51,6 +52,8 @@ class _Rebasable(Protocol):
     def reset(self, sample: Sample) -> None: ...
 
     def step(self, sample: Sample) -> Command: ...
+
+    def diagnostics(self) -> Diagnostics: ...
 
     def rebase(
         self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None
@@ -101,8 +104,10 @@ class Guard:
         dt: sampling time [s], > 0.
     """
 
+    output: Output = "cartesian"
+
     def __init__(self, controller: _Rebasable, limits: Limits, dt: float) -> None:
-        if not hasattr(controller, "rebase"):
+        if getattr(controller, "output", None) != "cartesian" or not hasattr(controller, "rebase"):
             raise ConfigError(
                 f"{type(controller).__name__} cannot be guarded: the guard needs a Cartesian "
                 "position controller with rebase() (CartesianCmffc)"
@@ -112,7 +117,9 @@ class Guard:
         self.controller = controller
         self.limits = limits
         self.dt = float(dt)
-        self.counts = {SENSOR_FAULT: 0, FORCE_LIMIT: 0, STEP_LIMIT: 0, BAD_COMMAND: 0}
+        self.counts: dict[str, int] = {
+            SENSOR_FAULT: 0, FORCE_LIMIT: 0, STEP_LIMIT: 0, BAD_COMMAND: 0
+        }  # fmt: skip
         self.events: list[tuple[float, str, str]] = []
 
     @property
@@ -120,18 +127,21 @@ class Guard:
         """The inner controller's supervisor."""
         return getattr(self.controller, "supervisor", None)
 
-    @property
-    def critical(self) -> Any:
-        """The inner controller's critical-damping policy (or None)."""
-        return getattr(self.controller, "critical", None)
+    def diagnostics(self) -> Diagnostics:
+        """The inner controller's diagnostics with the guard's counts and events added."""
+        inner = self.controller.diagnostics()
+        return replace(inner, safety_counts=dict(self.counts), safety_events=tuple(self.events))
 
     def reset(self, sample: Sample) -> None:
         """Reset the inner controller; the first safe command is its start pose, at rest."""
         self.controller.reset(sample)
-        self._velocity = np.zeros(6)
+        for kind in self.counts:
+            self.counts[kind] = 0
+        self.events.clear()
         position, rotation = self.controller.last_pose
         zero = np.zeros(6)
         self._last = CartesianReference(position.copy(), rotation.copy(), zero, zero)
+        self._differences = CommandDifferences(self.dt, position, rotation)
         self._last_command: Command | None = None
 
     def _report(self, t: float, kind: str, detail: str) -> None:
@@ -139,29 +149,15 @@ class Guard:
         if len(self.events) < self.limits.max_events:
             self.events.append((t, kind, detail))
 
-    def _sensor_problem(self, wrench: np.ndarray | None) -> tuple[str, float]:
-        """What is wrong with the reading ("" if nothing) and its force magnitude [N]."""
-        if wrench is None:
-            return "no force reading", 0.0
-        if wrench.shape != (6,):
-            return f"force reading of shape {wrench.shape}", 0.0
-        # plain floats: a NaN or an overflow shows up in the sums, without numpy warnings
-        fx, fy, fz, mx, my, mz = wrench.tolist()
-        force2 = fx * fx + fy * fy + fz * fz
-        if not math.isfinite(force2 + mx * mx + my * my + mz * mz):
-            return "non-finite force reading", 0.0
-        force = math.sqrt(force2)
-        if force > self.limits.max_force_reading:
-            return f"force reading {force:.3g} N above {self.limits.max_force_reading:g} N", force
-        return "", force
-
     def step(self, sample: Sample) -> Command:
         """A safe command for one sample."""
         wrench = sample.wrench
-        problem, force = self._sensor_problem(wrench)
+        problem = wrench_problem(wrench, self.limits.max_force_reading)
         if problem or wrench is None:
             self._report(sample.t, SENSOR_FAULT, problem)
             return self._emit(self._last.position, self._last.rotation, SENSOR_FAULT)
+        fx, fy, fz = wrench[:3].tolist()
+        force = math.sqrt(fx * fx + fy * fy + fz * fz)
         if force > self.limits.force_limit:
             self._report(sample.t, FORCE_LIMIT, f"contact force {force:.3g} N")
             away = wrench[:3] / force * (self.limits.backoff_speed * self.dt)
@@ -187,7 +183,8 @@ class Guard:
         length = math.sqrt(vx * vx + vy * vy + vz * vz) * dt
         angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
         if length <= lim.max_step and angle <= lim.max_rotation_step:
-            self._last, self._velocity = ref, ref.velocity
+            self._last = ref
+            self._differences.rebase(ref.position, ref.rotation, ref.velocity)
             return command
         last = self._last
         step = ref.position - last.position
@@ -198,18 +195,13 @@ class Guard:
         self._report(t, STEP_LIMIT, f"step {length:.3g} m, {angle:.3g} rad")
         return self._emit(position, rotation, STEP_LIMIT)
 
-    def _emit(self, position: np.ndarray, rotation: np.ndarray, status: str) -> Command:
+    def _emit(self, position: np.ndarray, rotation: np.ndarray, status: Status) -> Command:
         """A command the guard made, with the velocity and acceleration of Eqs. (9)-(10).
 
         The inner controller is rebased onto it, so that its recursion (and its next
         difference) continue from what was really commanded.
         """
-        last = self._last
-        velocity = np.empty(6)
-        velocity[:3] = (position - last.position) / self.dt
-        velocity[3:] = pin.log3(rotation @ last.rotation.T) / self.dt
-        acceleration = (velocity - self._velocity) / self.dt
-        self._velocity = velocity
+        velocity, acceleration = self._differences(position, rotation)
         self._last = CartesianReference(position, rotation, velocity, acceleration)
         self.controller.rebase(position, rotation, velocity)
         base = self._last_command

@@ -26,13 +26,17 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cmffc.control.types import Mode
 from cmffc.environment import Plane
 from cmffc.exceptions import ConfigError
-from cmffc.trajectory import Approach414, CartesianReference
+from cmffc.spatial import CartesianReference
+from cmffc.trajectory import Approach414
 
 __all__ = ["Phase", "Supervisor"]
 
-APPROACH, COMPLIANCE, FORCE = "approach", "compliance", "force"
+APPROACH: Mode = "approach"
+COMPLIANCE: Mode = "compliance"
+FORCE: Mode = "force"
 
 
 class Phase(NamedTuple):
@@ -44,7 +48,7 @@ class Phase(NamedTuple):
         desired: the desired pose with velocity and acceleration.
     """
 
-    mode: str
+    mode: Mode
     selection: np.ndarray
     desired: CartesianReference
 
@@ -126,7 +130,7 @@ class Supervisor:
 
     def reset(self) -> None:
         """Start again in the approach mode."""
-        self.mode = APPROACH
+        self.mode: Mode = APPROACH
         self.contact_time: float | None = None
         self.switch_start: float | None = None
         self.transition_time = 0.0

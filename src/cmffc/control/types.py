@@ -1,16 +1,42 @@
-"""The small typed values that pass between sensor, controller, servo and plant."""
+"""The controller contract: what passes between sensor, controller, servo and plant.
+
+A controller is any object with ``reset(sample)``, ``step(sample) -> Command`` and
+``diagnostics() -> Diagnostics`` (:class:`Controller`). The simulator, the RSI client and
+user code drive every controller through exactly these three calls; none of them probes
+a controller's attributes.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 
 from cmffc.exceptions import SensorFault
-from cmffc.trajectory import CartesianReference
+from cmffc.spatial import CartesianReference, JointReference
 
-__all__ = ["Command", "JointReference", "Sample", "reading"]
+__all__ = [
+    "Command",
+    "Controller",
+    "Diagnostics",
+    "JointReference",
+    "Mode",
+    "Output",
+    "Sample",
+    "Status",
+    "reading",
+    "wrench_problem",
+]
+
+#: The supervisor's modes (section 4 of the paper).
+Mode = Literal["approach", "compliance", "force"]
+#: What a safety guard did with a command; ``""`` when nothing.
+Status = Literal["", "sensor-fault", "force-limit", "step-limit", "bad-command"]
+#: The kind of command a controller emits.
+Output = Literal["cartesian", "joint", "torque"]
 
 
 class Sample(NamedTuple):
@@ -30,51 +56,105 @@ class Sample(NamedTuple):
     wrench: np.ndarray | None
 
 
-class JointReference(NamedTuple):
-    """A joint-space reference: angles [rad], velocities [rad/s], accelerations [rad/s²]."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-
-
 class Command(NamedTuple):
-    """What a controller outputs at one sample; exactly one of the first three is set.
+    """What a controller outputs at one sample; exactly one of the three commands is set.
 
     Attributes:
-        cartesian: a Cartesian position command for a Cartesian servo (Eq. 6 → Eq. 8).
-        joint: a joint position command for a joint servo (Eq. 7 → computed torque).
-        torque: joint torques [N·m] for a torque-controlled robot (Eq. 11/16).
         mode: the supervisor's mode: ``"approach"``, ``"compliance"`` or ``"force"``.
         damping: desired damping in use per Cartesian axis [N·s/m; N·m·s/rad], (6,).
         selection: the selection weights S in use per axis (1 compliance, 0 force), (6,).
-        desired_position: the supervisor's desired tool position x_d [m], (3,).
+        desired_position: the supervisor's desired tool position x_d [m], base frame, (3,).
+        cartesian: a Cartesian position command for a Cartesian servo (Eq. 6 → Eq. 8).
+        joint: a joint position command for a joint servo (Eq. 7 → computed torque).
+        torque: joint torques [N·m] for a torque-controlled robot (Eq. 11/16).
         status: ``""`` for a normal command, else what a safety guard did (see
-            :mod:`cmffc.control.safety`): ``"sensor-fault"``, ``"force-limit"``,
-            ``"step-limit"`` or ``"bad-command"``.
+            :mod:`cmffc.control.safety`).
+        desired_force: the desired contact-force magnitude in use [N] (NaN if none).
     """
 
-    mode: str
+    mode: Mode
     damping: np.ndarray
     selection: np.ndarray
     desired_position: np.ndarray
     cartesian: CartesianReference | None = None
     joint: JointReference | None = None
     torque: np.ndarray | None = None
-    status: str = ""
+    status: Status = ""
+    desired_force: float = math.nan
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """What a controller counted during a run (read after it, not per sample).
+
+    Attributes:
+        damping_floored: samples in which the critical damping was below its floor and
+            raised to it (:class:`cmffc.control.damping.CriticalDamping`).
+        sensor_faults: samples with a missing or non-finite force reading that the
+            controller itself rode through (HCC brakes; a guard counts its own below).
+        safety_counts: events of a safety guard by kind (``"sensor-fault"``, ...).
+        safety_events: the first events of a guard as (time [s], kind, detail).
+    """
+
+    damping_floored: int = 0
+    sensor_faults: int = 0
+    safety_counts: Mapping[str, int] = field(default_factory=dict)
+    safety_events: tuple[tuple[float, str, str], ...] = ()
+
+
+class Controller(Protocol):
+    """What the simulator, the RSI client or a user's loop needs of a controller.
+
+    Attributes:
+        output: the kind of command :meth:`step` returns.
+    """
+
+    output: Output
+
+    def reset(self, sample: Sample) -> None:
+        """Prepare for a run starting at ``sample``."""
+
+    def step(self, sample: Sample) -> Command:
+        """Return the command for ``sample``."""
+        ...
+
+    def diagnostics(self) -> Diagnostics:
+        """What the controller counted since :meth:`reset`."""
+        ...
+
+
+def wrench_problem(wrench: np.ndarray | None, max_force: float = math.inf) -> str:
+    """What is wrong with a force reading: ``""`` if nothing, else a short description.
+
+    A reading is faulty when it is missing (None), not six values, not finite, or its
+    force magnitude exceeds ``max_force`` [N] (what the sensor can plausibly read).
+    The one check shared by every controller and by the safety guard.
+    """
+    if wrench is None:
+        return "no force reading"
+    if wrench.shape != (6,):
+        return f"force reading of shape {wrench.shape}"
+    # plain floats: a NaN or an overflow shows up in the sums, without numpy warnings
+    fx, fy, fz, mx, my, mz = wrench.tolist()
+    force2 = fx * fx + fy * fy + fz * fz
+    if not math.isfinite(force2 + mx * mx + my * my + mz * mz):
+        return "non-finite force reading"
+    if force2 > max_force * max_force:
+        return f"force reading {math.sqrt(force2):.3g} N above {max_force:g} N"
+    return ""
 
 
 def reading(sample: Sample, who: str) -> np.ndarray:
-    """The sample's wrench; a :class:`SensorFault` if it is missing or not finite.
+    """The sample's wrench; a :class:`SensorFault` if :func:`wrench_problem` finds one.
 
     Controllers that cannot hold a safe command themselves call this; wrap them in a
     :class:`cmffc.control.safety.Guard` to ride through sensor faults instead.
     """
     wrench = sample.wrench
-    # the sum of plain floats is NaN or infinite if any element is (and cheap)
-    if wrench is None or not math.isfinite(sum(wrench.tolist())):
+    problem = wrench_problem(wrench)
+    if problem or wrench is None:
         raise SensorFault(
-            f"{who} got {'no force reading' if wrench is None else 'a non-finite force reading'}"
-            f" at t = {sample.t:.3f} s; wrap it in cmffc.control.safety.Guard to hold instead"
+            f"{who} got {problem} at t = {sample.t:.3f} s; wrap it in "
+            "cmffc.control.safety.Guard to hold instead"
         )
     return wrench

@@ -5,12 +5,16 @@ from __future__ import annotations
 import argparse
 import csv
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from cmffc.exceptions import ConfigError
 from cmffc.outputs import staging
 from cmffc.scenario import Built, Scenario, build, load
+
+if TYPE_CHECKING:
+    from cmffc.servo import ComputedTorque, ResolvedAcceleration
 
 __all__ = ["add_parsers"]
 
@@ -61,13 +65,14 @@ def _pin(cpu: int | None) -> None:
 
 
 def _cmd_rsi(args: argparse.Namespace) -> int:
-    from cmffc.rsi.client import ClientSettings, ForceSource, RsiClient, TagForce, UdpForce
+    from cmffc.rsi.client import ClientSettings, RsiClient, RsiCycle
     from cmffc.rsi.config import load_config
+    from cmffc.rsi.force import ForceSource, TagForce, UdpForce
     from cmffc.rsi.session import check_cycle, parse_address
 
     cycle = check_cycle(args.cycle)
     _pin(args.cpu)
-    config = load_config(args.config)
+    config = load_config(args.config or _shipped_config())
     listen = parse_address(args.listen or f"{config.ip}:{config.port}", "--listen")
     built = _scenario(args.scenario, cycle)
     force: ForceSource
@@ -77,10 +82,13 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
         force = UdpForce(parse_address(args.force_source[4:], "--force-source udp:"))
     else:
         raise ConfigError(f"--force-source {args.force_source!r}; use 'tag' or 'udp:HOST:PORT'")
-    settings = ClientSettings(cycle, args.mode, _limits(args, cycle), wait_first=args.wait)
-    client = RsiClient(built, config, listen, settings, force)
-    print(f"cmffc rsi: listening on {listen[0]}:{listen[1]}, {args.cycle:g} ms, {args.mode} "
-          f"{client.kind} corrections ({client.writer.correction})", flush=True)  # fmt: skip
+    settings = ClientSettings(cycle, args.mode, _limits(args, cycle), wait_first=args.wait,
+                              stop_after=args.stop_after, lockstep=args.lockstep)  # fmt: skip
+    logic = RsiCycle(built.controller, built.robot, built.q0, config, settings, force,
+                     built.plane.normal)  # fmt: skip
+    client = RsiClient(logic, listen, on_ready=lambda: print(
+        f"cmffc rsi: listening on {listen[0]}:{listen[1]}, {args.cycle:g} ms, {args.mode} "
+        f"{logic.kind} corrections ({logic.writer.correction})", flush=True))  # fmt: skip
     report = client.run()
     print(f"cmffc rsi: {report.stopped}")
     print(f"  cycles {report.cycles}, answered {report.answered}, dropped late "
@@ -91,10 +99,10 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
     if args.out:
         k = min(report.cycles, report.t.size)
         _write(Path(args.out), "rsi-client.csv", {
-            "t": report.t[:k], "force_x": report.force[:k], "x_command": report.x_command[:k],
-            "status": report.status[:k],
+            "t": report.t[:k], "contact_force": report.force[:k],
+            "command_x": report.x_command[:k], "status": report.status[:k],
         })  # fmt: skip
-    return 0
+    return 0 if report.heard else 1
 
 
 def _cmd_emulate(args: argparse.Namespace) -> int:
@@ -104,14 +112,20 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
 
     cycle = check_cycle(args.cycle)
     _pin(args.cpu)
-    config = load_config(args.config)
+    config = load_config(args.config or _shipped_config())
     target = parse_address(args.target or f"{config.ip}:{config.port}", "--target")
     built = _scenario(args.scenario, cycle)
     duration = args.duration or built.scenario.simulation.duration
     if args.timeout < 0:
         raise ConfigError(f"--timeout {args.timeout}; give a count of late answers >= 0")
-    settings = EmulatorSettings(cycle, args.mode, _limits(args, cycle), duration, args.timeout)
-    report = RobotEmulator(built, config, target, settings).run()
+    if built.servo is None:
+        raise ConfigError(f"scenario {args.scenario!r} has no [servo]: the emulated robot needs "
+                          "its position servo (controller.type cmffc or cmffc-joint)")  # fmt: skip
+    settings = EmulatorSettings(cycle, args.mode, _limits(args, cycle), duration, args.timeout,
+                                lockstep=args.lockstep)  # fmt: skip
+    servo = cast("ResolvedAcceleration | ComputedTorque", built.servo)  # the emulator checks
+    emulator = RobotEmulator(built.robot, built.plane, servo, built.q0, config, target, settings)
+    report = emulator.run()
     print(f"cmffc emulate-rsi: {report.stopped}")
     print(f"  cycles {report.cycles}, late {report.late}, stale answers {report.stale}, "
           f"malformed {report.malformed}, limited {report.limited}, "
@@ -119,14 +133,29 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     if args.out:
         k = report.cycles
         _write(Path(args.out), "rsi-emulator.csv", {
-            "t": report.t[:k], "force_x": report.force[:k], "x_actual": report.position[:k, 0],
-            "answered": report.answered[:k].astype(float),
+            "t": report.t[:k], "contact_force": report.force[:k],
+            "actual_x": report.position[:k, 0], "answered": report.answered[:k].astype(float),
         })  # fmt: skip
     return 1 if report.stopped.startswith("RSI timeout") else 0
 
 
+def _shipped_config() -> str:
+    from importlib import resources
+
+    return str(resources.files("cmffc") / "rsi" / "data" / "cmffc_EthernetConfig.xml")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, help="the robot's RSI_EthernetConfig.xml")
+    p.add_argument(
+        "--config",
+        help="the robot's RSI_EthernetConfig.xml (default: the shipped "
+        "cmffc_EthernetConfig.xml, 127.0.0.1:49152)",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="wait for each answer instead of keeping a real clock (tests)",
+    )
     p.add_argument("--cycle", type=float, default=4.0, help="RSI cycle in ms: 4 or 12")
     p.add_argument("--mode", default="absolute", help="absolute or relative corrections")
     p.add_argument("--max-speed", type=float, default=0.25, help="per-cycle limit [m/s]")
@@ -147,6 +176,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
     rsi.add_argument("--force-frame", default="base", help="'base' or 'tool'")
     rsi.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
+    rsi.add_argument(
+        "--stop-after",
+        type=float,
+        default=1.0,
+        help="seconds without a packet that end the session",
+    )
     rsi.set_defaults(func=_cmd_rsi)
     emu = sub.add_parser("emulate-rsi", help="play a KUKA robot with RSI, for tests")
     emu.add_argument("--scenario", default="cmffc-critical", help="scenario file or case name")

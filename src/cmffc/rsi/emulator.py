@@ -23,17 +23,16 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
-from cmffc.control.types import JointReference
+from cmffc.environment import Plane
 from cmffc.exceptions import ConfigError
+from cmffc.robot import Robot
 from cmffc.rsi.config import RsiConfig
 from cmffc.rsi.protocol import PacketError, parse_sensor_packet, rotation_to_abc
 from cmffc.rsi.session import CorrectionLimits, apply_correction
-from cmffc.scenario import Built
 from cmffc.servo import ComputedTorque, ResolvedAcceleration
 from cmffc.simulate import Plant
-from cmffc.trajectory import CartesianReference
+from cmffc.spatial import CartesianReference, CommandDifferences, JointReference
 
 __all__ = ["EmulatorReport", "EmulatorSettings", "RobotEmulator"]
 
@@ -50,6 +49,10 @@ class EmulatorSettings:
         limits: the robot's correction limits.
         duration: how long to run [s].
         servo_period: period of the robot's own servo [s].
+        lockstep: wait for each answer (up to ``lockstep_wait`` [s]) instead of keeping a
+            real clock: the same physics and packets, exact on any machine load (for
+            functional tests; real-time behaviour is measured by benchmarks/rsi_soak.py).
+        lockstep_wait: longest wait for an answer in lock-step mode [s].
     """
 
     cycle: float
@@ -59,6 +62,8 @@ class EmulatorSettings:
     timeout: int = 100
     window: float = 0.6
     servo_period: float = 0.001
+    lockstep: bool = False
+    lockstep_wait: float = 30.0
 
 
 @dataclass
@@ -82,25 +87,33 @@ class RobotEmulator:
     """The robot side of RSI; see the module doc.
 
     Args:
-        built: the scenario (robot, object, start pose, servo bandwidth) to emulate.
+        robot: the arm.
+        plane: the object.
+        servo: the robot's own position servo: resolved acceleration for Cartesian
+            corrections, computed torque for axis corrections.
+        q0: the start pose [rad].
         config: the RSI Ethernet configuration (tag layout).
         target: (host, port) of the external system.
         settings: cycle, mode, limits, duration.
     """
 
-    def __init__(self, built: Built, config: RsiConfig, target: tuple[str, int],
+    def __init__(self, robot: Robot, plane: Plane, servo: ResolvedAcceleration | ComputedTorque,
+                 q0: np.ndarray, config: RsiConfig, target: tuple[str, int],
                  settings: EmulatorSettings) -> None:  # fmt: skip
-        self.built, self.config, self.target, self.settings = built, config, target, settings
+        self.robot, self.plane, self.q0 = robot, plane, np.asarray(q0, dtype=float).copy()
+        self.config, self.target, self.settings = config, target, settings
         self.kind = config.correction()[1]
         if settings.mode not in ("absolute", "relative"):
             raise ConfigError(f"mode {settings.mode!r}; use 'absolute' or 'relative'")
-        spec = built.scenario.servo
-        w = spec.bandwidth if spec is not None else 50.0
-        robot = built.robot
-        self.servo = (ResolvedAcceleration(robot, w * w, 2 * w) if self.kind == "cartesian"
-                      else ComputedTorque(robot, w * w, 2 * w))  # fmt: skip
+        wanted = ResolvedAcceleration if self.kind == "cartesian" else ComputedTorque
+        if not isinstance(servo, wanted):
+            raise ConfigError(
+                f"{self.kind} corrections need a {wanted.__name__} servo, not "
+                f"{type(servo).__name__} (scenario servo.type)"
+            )
+        self.servo = servo
         self.ticks = max(1, round(settings.cycle / settings.servo_period))
-        self.plant = Plant(robot, built.plane)
+        self.plant = Plant(robot, plane)
         self.force_tag = config.force_element()
         self._template = self._packet_template()
 
@@ -144,6 +157,7 @@ class RobotEmulator:
         the external system; otherwise by when the emulator reads it.
         """
         deadline_wall = time.time() + (deadline - time.perf_counter())
+        lockstep = self.settings.lockstep
         while True:
             remaining = deadline - time.perf_counter()
             try:
@@ -155,7 +169,7 @@ class RobotEmulator:
             except (TimeoutError, BlockingIOError):
                 return None
             arrival = _arrival(ancillary)
-            if (arrival if arrival is not None else time.time()) > deadline_wall:
+            if not lockstep and (arrival if arrival is not None else time.time()) > deadline_wall:
                 report.stale += 1  # came after the deadline: RSI rejects it
                 continue
             try:
@@ -170,13 +184,13 @@ class RobotEmulator:
 
     def run(self) -> EmulatorReport:
         """Emulate until the duration ends or the session times out."""
-        st, robot = self.settings, self.built.robot
+        st, robot = self.settings, self.robot
         cycles = round(st.duration / st.cycle)
         report = EmulatorReport(t=np.full(cycles, np.nan), force=np.full(cycles, np.nan),
                                 position=np.full((cycles, 3), np.nan),
                                 answered=np.zeros(cycles, dtype=bool))  # fmt: skip
-        self._y = np.concatenate((self.built.q0, np.zeros(robot.n)))
-        self._commander = _Commander(robot.pose(self.built.q0), self.built.q0, st, self.kind)
+        self._y = np.concatenate((self.q0, np.zeros(robot.n)))
+        self._commander = _Commander(robot.pose(self.q0), self.q0, st, self.kind)
         delay = in_a_row = 0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((self.target[0], 0))
@@ -199,7 +213,10 @@ class RobotEmulator:
                     report.limited += self._commander.take(answer)
                 self._integrate(self._commander.reference())
                 next_time += st.cycle
-                report.overruns += _wait_until(next_time)
+                if st.lockstep:
+                    next_time = time.perf_counter()
+                else:
+                    report.overruns += _wait_until(next_time)
         finally:
             sock.close()
         report.stopped = report.stopped or f"duration of {st.duration:g} s reached"
@@ -207,7 +224,7 @@ class RobotEmulator:
 
     def _warm_up(self) -> None:
         """Run each per-cycle computation once, so that the first cycle is not slower."""
-        robot, n = self.built.robot, self.built.robot.n
+        robot, n = self.robot, self.robot.n
         q = self._y[:n]
         self._packet(0, q, robot.pose(q), self.plant.wrench(q, self._y[n:]), q, 0)
         probe = _Commander(robot.pose(q), q, self.settings, self.kind)
@@ -217,7 +234,7 @@ class RobotEmulator:
     def _exchange(self, sock: socket.socket, k: int, delay: int, cycle_start: float,
                   report: EmulatorReport) -> tuple[float, ...] | None:  # fmt: skip
         """Send cycle ``k``'s packet, log the state, and wait for its answer."""
-        st, robot, n = self.settings, self.built.robot, self.built.robot.n
+        st, robot, n = self.settings, self.robot, self.robot.n
         q, qd = self._y[:n].copy(), self._y[n:].copy()
         pose = robot.pose(q)
         wrench = self.plant.wrench(q, qd)
@@ -225,13 +242,14 @@ class RobotEmulator:
         packet = self._packet(ipoc, q, pose, wrench, self._commander.joints, delay)
         sock.sendto(packet, self.target)
         report.t[k], report.position[k] = k * st.cycle, pose[:3, 3]
-        report.force[k] = float(wrench[:3] @ self.built.plane.normal)
+        report.force[k] = float(wrench[:3] @ self.plane.normal)
         report.cycles = k + 1
-        return self._wait_answer(sock, ipoc, cycle_start + st.window * st.cycle, report)
+        wait = st.lockstep_wait if st.lockstep else st.window * st.cycle
+        return self._wait_answer(sock, ipoc, cycle_start + wait, report)
 
     def _integrate(self, ref: CartesianReference | JointReference) -> None:
         """One cycle of the robot's own servo and the plant."""
-        robot, n = self.built.robot, self.built.robot.n
+        robot, n = self.robot, self.robot.n
         h = self.settings.cycle / self.ticks
         for _ in range(self.ticks):
             tau = self.servo.torque(ref, robot.state(self._y[:n], self._y[n:]))  # type: ignore[arg-type]
@@ -274,10 +292,11 @@ class _Commander:
                  kind: str) -> None:  # fmt: skip
         self.start, self.q0, self.settings, self.kind = start, q0.copy(), settings, kind
         self.offset = np.zeros(6)
-        self.pose, self.joints = start.copy(), q0.copy()
-        n = q0.size
-        self.velocity, self.acceleration = np.zeros(6), np.zeros(6)
-        self.jvel, self.jacc = np.zeros(n), np.zeros(n)
+        self.joints = q0.copy()
+        if kind == "cartesian":
+            self._differences = CommandDifferences(settings.cycle, start[:3, 3], start[:3, :3])
+        else:
+            self._differences = CommandDifferences(settings.cycle, q0)
 
     def take(self, answer: tuple[float, ...]) -> int:
         """Apply a correction (mm, deg); returns 1 if the correction limits cut it."""
@@ -288,14 +307,10 @@ class _Commander:
 
     def reference(self) -> CartesianReference | JointReference:
         """The servo reference for this cycle."""
-        dt = self.settings.cycle
         if self.kind == "cartesian":
             new = apply_correction(self.start, self.offset)
-            v = np.concatenate(((new[:3, 3] - self.pose[:3, 3]) / dt,
-                                pin.log3(new[:3, :3] @ self.pose[:3, :3].T) / dt))  # fmt: skip
-            self.acceleration, self.velocity, self.pose = (v - self.velocity) / dt, v, new
-            return CartesianReference(new[:3, 3], new[:3, :3], self.velocity, self.acceleration)
-        new_j = self.q0 + np.radians(self.offset)
-        v_j = (new_j - self.joints) / dt
-        self.jacc, self.jvel, self.joints = (v_j - self.jvel) / dt, v_j, new_j
-        return JointReference(new_j, self.jvel, self.jacc)
+            velocity, acceleration = self._differences(new[:3, 3], new[:3, :3])
+            return CartesianReference(new[:3, 3], new[:3, :3], velocity, acceleration)
+        self.joints = self.q0 + np.radians(self.offset)
+        velocity, acceleration = self._differences(self.joints)
+        return JointReference(self.joints, velocity, acceleration)

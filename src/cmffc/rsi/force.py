@@ -1,0 +1,92 @@
+"""Where the RSI client's force reading comes from: a packet tag or a separate sensor stream."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from typing import Protocol
+
+import numpy as np
+
+from cmffc.exceptions import ConfigError
+from cmffc.rsi.config import RsiConfig
+from cmffc.rsi.protocol import RobotPacket
+
+__all__ = ["ForceSource", "TagForce", "UdpForce"]
+
+
+class ForceSource(Protocol):
+    """Where the force reading comes from: the wrench on the tool [N; N·m], base frame."""
+
+    def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
+        """The reading for this cycle, or None if there is none."""
+        ...
+
+
+class TagForce:
+    """The force in an element of the robot's packet (a sensor wired into RSI).
+
+    Args:
+        config: the RSI configuration; its first non-internal six-value ``SEND`` element
+            is the force unless ``name`` is given.
+        name: the element's name.
+        frame: ``"base"`` if the values are in the base frame, ``"tool"`` if in the tool
+            frame (then rotated with the measured tool orientation).
+    """
+
+    def __init__(self, config: RsiConfig, name: str | None = None, frame: str = "base") -> None:
+        self.name = name or config.force_element()
+        if self.name is None:
+            raise ConfigError(
+                f"{config.source}: SEND has no six-value force element; add one "
+                "(e.g. FT.Fx ... FT.Mz) or use --force-source udp:HOST:PORT"
+            )
+        config.require_send(self.name, "the force reading")
+        if frame not in ("base", "tool"):
+            raise ConfigError(f"--force-frame {frame!r}; use 'base' or 'tool'")
+        self.frame = frame
+
+    def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
+        """The reading from the packet (None if the packet lacks it)."""
+        values = packet.values.get(self.name or "")
+        if values is None:
+            return None
+        wrench = np.array(values)
+        if self.frame == "tool":
+            r = pose[:3, :3]
+            wrench = np.concatenate((r @ wrench[:3], r @ wrench[3:]))
+        return wrench
+
+
+class UdpForce:
+    """The force from a separate sensor stream: UDP datagrams of six numbers in ASCII.
+
+    Each datagram is ``"fx fy fz mx my mz"`` [N; N·m], base frame. The newest datagram
+    counts; a reading older than ``stale_after`` [s] is none.
+    """
+
+    def __init__(self, address: tuple[str, int], stale_after: float = 0.05) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(address)
+        self.sock.setblocking(False)
+        self.stale_after = stale_after
+        self._last: np.ndarray | None = None
+        self._time = -math.inf
+
+    def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
+        """The newest reading, if it is fresh."""
+        del packet, pose
+        while True:
+            try:
+                data = self.sock.recv(1024)
+            except BlockingIOError:
+                break
+            try:
+                values = np.array([float(v) for v in data.split()])
+            except ValueError:
+                continue
+            if values.shape == (6,):
+                self._last, self._time = values, time.perf_counter()
+        fresh = time.perf_counter() - self._time <= self.stale_after
+        return self._last if fresh else None

@@ -1,0 +1,164 @@
+"""A validated scenario → the robot, object, controller, servo and timing of a run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supervisor
+from cmffc.control.safety import Guard, Limits
+from cmffc.control.types import Controller
+from cmffc.environment import Plane
+from cmffc.exceptions import ConfigError, SimulationDiverged
+from cmffc.results import SimulationResult
+from cmffc.robot import Robot
+from cmffc.scenario.checks import check_numerics, check_reachable
+from cmffc.scenario.schema import RobotSpec, SafetySpec, Scenario, ServoSpec, load
+from cmffc.servo import make_servo
+from cmffc.simulate import Servo, Settings, simulate
+from cmffc.trajectory import Approach414
+
+__all__ = ["Built", "build", "run"]
+
+
+@dataclass
+class Built:
+    """A scenario turned into the objects of a run."""
+
+    scenario: Scenario
+    robot: Robot
+    plane: Plane
+    controller: Controller
+    servo: Servo | None
+    settings: Settings
+    q0: np.ndarray
+    #: what a divergence of this run would most likely come from (see :mod:`cmffc.stability`)
+    divergence_hint: str = ""
+
+    def run(self) -> SimulationResult:
+        """Simulate the scenario.
+
+        Raises:
+            SimulationDiverged: the state became non-finite or impossibly fast; the message
+                names the time and the likely cause.
+        """
+        try:
+            return simulate(
+                self.robot, self.plane, self.controller, self.q0, servo=self.servo,
+                settings=self.settings, name=self.scenario.name or "scenario",
+            )  # fmt: skip
+        except SimulationDiverged as e:
+            raise SimulationDiverged(e.t, e.speed, self.divergence_hint) from e
+
+
+def _robot(spec: RobotSpec, folder: Path) -> Robot:
+    if spec.model == "puma560":
+        from cmffc.robots import puma560
+
+        return puma560(friction=spec.friction)
+    if spec.tool_frame is None:
+        raise ConfigError("robot.tool_frame is required with a URDF robot.model")
+    if spec.friction:
+        raise ConfigError("robot.friction is only known for the built-in puma560")
+    return Robot.from_urdf(folder / spec.model, spec.tool_frame)
+
+
+def _start_pose(spec: RobotSpec, robot: Robot) -> np.ndarray:
+    if len(spec.q0_deg) != robot.n:
+        raise ConfigError(f"robot.q0_deg has {len(spec.q0_deg)} angles for a {robot.n}-joint arm")
+    q0 = np.radians(spec.q0_deg)
+    lo, hi = robot.lower_limits, robot.upper_limits
+    for i in np.flatnonzero((q0 < lo) | (q0 > hi)):
+        raise ConfigError(
+            f"robot.q0_deg[{i}] = {spec.q0_deg[i]} deg is outside joint {i + 1}'s limits "
+            f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
+        )
+    return q0
+
+
+def _guard(scenario: Scenario, controller: CartesianCmffc) -> Controller:
+    spec = scenario.safety or SafetySpec()
+    if not spec.enabled:
+        return controller
+    c, dt = scenario.controller, scenario.simulation.dt
+    limits = Limits(
+        force_limit=spec.force_limit or 10.0 * c.desired_force,
+        max_step=spec.max_speed * dt,
+        max_rotation_step=spec.max_rotation_speed * dt,
+        backoff_speed=spec.backoff_speed,
+        max_force_reading=spec.max_force_reading,
+    )
+    return Guard(controller, limits, dt)
+
+
+def build(scenario: Scenario, folder: Path | None = None) -> Built:
+    """Build the robot, object, controller, servo and settings of ``scenario``.
+
+    Raises:
+        ConfigError: anything the file's schema cannot say: a start pose outside the joint
+            limits, an object the approach never reaches in time or along a feasible path,
+            a controller without the servo it needs.
+    """
+    robot = _robot(scenario.robot, folder or Path.cwd())
+    q0 = _start_pose(scenario.robot, robot)
+    start = robot.pose(q0)
+    obj, c = scenario.object, scenario.controller
+    direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
+    plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping)
+    approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
+    check_reachable(robot, q0, approach, scenario, 10.0 * c.desired_force / obj.stiffness)
+    hcc = c.type == "hcc"
+    supervisor = Supervisor(
+        approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
+        compliance_phase=not hcc, contact_threshold=c.contact_threshold,
+        switch_ratio=c.switch_ratio,
+        switch_time=None if c.switch_time == "auto" else float(c.switch_time),
+    )  # fmt: skip
+    critical = None
+    if c.damping_policy == "critical":
+        km, bm = np.zeros(6), np.zeros(6)
+        km[:3], bm[:3] = obj.stiffness * direction**2, obj.damping * direction**2
+        critical = CriticalDamping("hcc" if hcc else "cmffc", tuple(c.force_axes), km, bm,
+                                   floor=c.damping_floor)  # fmt: skip
+    sim = scenario.simulation
+    gains = {"stiffness": c.stiffness, "damping": c.damping, "force_gain": c.force_gain}
+    controller: Controller
+    servo: Servo | None = None
+    if c.type != "cmffc" and scenario.safety is not None and scenario.safety.enabled:
+        raise ConfigError(
+            "safety: the guard works on Cartesian position commands; controller.type = "
+            f"{c.type!r} has none (set safety.enabled = false)"
+        )
+    if hcc:
+        if scenario.servo is not None:
+            raise ConfigError("servo: a torque-based hcc controller takes no servo section")
+        controller = Hcc(robot, supervisor, critical=critical, **gains)
+    elif c.type == "cmffc":
+        servo = _servo(scenario.servo, robot, c.type)
+        cmffc = CartesianCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
+        controller = _guard(scenario, cmffc)
+    else:
+        servo = _servo(scenario.servo, robot, c.type)
+        controller = JointCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
+    settings = Settings(sim.duration, sim.dt, sim.servo_substeps if servo else 1,
+                        sim.integration_substeps)  # fmt: skip
+    hint = check_numerics(scenario, robot, q0, plane, settings)
+    return Built(scenario, robot, plane, controller, servo, settings, q0, hint)
+
+
+def _servo(spec: ServoSpec | None, robot: Robot, controller_type: str) -> Servo:
+    if spec is None:
+        raise ConfigError(f"controller.type = {controller_type!r} needs a [servo] section")
+    wanted = "resolved-acceleration" if controller_type == "cmffc" else "computed-torque"
+    if spec.type != wanted:
+        raise ConfigError(f"servo.type = {spec.type!r}; a {controller_type} controller needs "
+                          f"{wanted!r}")  # fmt: skip
+    return make_servo(robot, spec.type, spec.bandwidth)
+
+
+def run(path: str | Path) -> SimulationResult:
+    """Load, build and simulate a scenario file; returns the result."""
+    scenario, folder = load(path)
+    return build(scenario, folder).run()

@@ -1,0 +1,150 @@
+"""Checks a scenario's schema cannot make: a reachable approach, a run that can be integrated."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cmffc.control.damping import critical_damping
+from cmffc.environment import Plane
+from cmffc.exceptions import ConfigError, SingularityError
+from cmffc.robot import Robot
+from cmffc.scenario.schema import Scenario
+from cmffc.servo import servo_gains
+from cmffc.simulate import Settings
+from cmffc.stability import AxisLoop, effective_mass, rkg_substeps_needed, stable
+from cmffc.trajectory import Approach414
+
+__all__ = ["check_numerics", "check_reachable"]
+
+
+def check_reachable(robot: Robot, q0: np.ndarray, approach: Approach414, scenario: Scenario,
+                    depth: float) -> None:  # fmt: skip
+    """The approach must touch the object in time, along a path the arm can follow.
+
+    Args:
+        robot: the arm.
+        q0: start joint angles [rad].
+        approach: the approach motion.
+        scenario: for the key names and the run's duration.
+        depth: how far past the surface the path is followed [m].
+
+    Raises:
+        ConfigError: contact after the end of the run, a singular pose or a joint limit on
+            the way.
+    """
+    obj, sim = scenario.object, scenario.simulation
+    contact_time = approach.time_to_travel(obj.distance)
+    if contact_time >= sim.duration:
+        raise ConfigError(
+            f"the approach reaches the object (object.distance = {obj.distance} m) at "
+            f"t = {contact_time:.2f} s, after the end of the run (simulation.duration = "
+            f"{sim.duration} s): lengthen the run, speed up or move the object closer"
+        )
+    q = q0.copy()
+    lo, hi = robot.lower_limits, robot.upper_limits
+    for travel in np.linspace(0.0, obj.distance + depth, 50):
+        target = approach.start + travel * approach.direction
+        for _ in range(3):  # Newton steps of closed-loop inverse kinematics
+            try:
+                q = robot.ik_step(q, target, approach.rotation)
+            except SingularityError as e:
+                raise ConfigError(
+                    f"the approach path meets a singular pose {travel * 1000:.1f} mm from the "
+                    f"start (measure {e.measure:.2g}): choose another robot.q0_deg or direction"
+                ) from e
+        if np.any(q < lo) or np.any(q > hi):
+            joint = int(np.flatnonzero((q < lo) | (q > hi))[0]) + 1
+            raise ConfigError(
+                f"the approach path leaves joint {joint}'s limits {travel * 1000:.1f} mm from "
+                "the start: choose another robot.q0_deg, object.direction or object.distance"
+            )
+
+
+def _axis_value(value: float | list[float], axis: int) -> float:
+    return float(value[axis] if isinstance(value, list) else value)
+
+
+def _loops(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
+           settings: Settings) -> list[tuple[AxisLoop, str]]:  # fmt: skip
+    """The loops along the object's normal, each with the keys that change it."""
+    state = robot.state(q0, np.zeros(robot.n))
+    mass = effective_mass(state.jacobian, state.inertia, plane.normal)
+    c = scenario.controller
+    if scenario.servo is not None:
+        km, bm = plane.stiffness / mass, plane.damping / mass
+        kp, kv = servo_gains(scenario.servo.bandwidth)
+        period = settings.dt / settings.servo_substeps
+        keys = "servo.bandwidth, simulation.servo_substeps"
+        return [(AxisLoop("the servo in free space", kp, kv, 0.0, 0.0, period), keys),
+                (AxisLoop("the servo in contact", kp, kv, km, bm, period),
+                 keys + ", object.stiffness, object.damping")]  # fmt: skip
+    # HCC acts through J^T on all six axes: the held gains couple through Mx^-1
+    mobility = np.linalg.inv(state.cartesian_inertia)
+    kd, bd, kf = (np.broadcast_to(np.asarray(v, dtype=float), (6,)).copy()
+                  for v in (c.stiffness, c.damping, c.force_gain))  # fmt: skip
+    force = np.zeros(6, dtype=bool)
+    force[c.force_axes] = True
+    bd_force = bd.copy()
+    if c.damping_policy == "critical":
+        mx = state.cartesian_inertia_diagonal
+        for i in c.force_axes:
+            tilde = critical_damping(float(mx[i]), float(kd[i]), plane.stiffness,
+                                     plane.damping, float(kf[i]), 0.0, law="hcc")  # fmt: skip
+            bd_force[i] = max(c.damping_floor, float(tilde))
+    spring = np.zeros((6, 6))
+    spring[:3, :3] = np.outer(plane.normal, plane.normal)
+    # force mode (S = 0 on the force axes): held wrench -Bd v + (S Kd) e + (Kf - 1) F
+    feedthrough = np.diag(np.where(force, kf - 1.0, 0.0)) @ spring
+    held_x = mobility @ (np.diag(np.where(force, 0.0, kd)) + feedthrough * plane.stiffness)
+    held_v = mobility @ (np.diag(bd_force) + feedthrough * plane.damping)
+    keys = "controller.stiffness, controller.damping, controller.force_gain, simulation.dt"
+    return [(AxisLoop("the HCC loop in free space", mobility @ np.diag(kd),
+                      mobility @ np.diag(bd), 0.0 * mobility, 0.0 * mobility, settings.dt), keys),
+            (AxisLoop("the HCC force loop in contact", held_x, held_v,
+                      mobility @ spring * plane.stiffness, mobility @ spring * plane.damping,
+                      settings.dt), keys + ", object.stiffness, object.damping")]  # fmt: skip
+
+
+def check_numerics(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
+                   settings: Settings) -> str:  # fmt: skip
+    """Refuse a run that would blow up for numerical reasons; return the likely physical cause.
+
+    See :mod:`cmffc.stability`. A loop whose exact solution is stable but whose
+    Runge–Kutta–Gill integration is not is refused with the ``integration_substeps`` that
+    would resolve it; a servo unstable in free space at its own rate is refused too. A
+    loop that is unstable in itself (sampled physics) is returned as the likely cause,
+    for the message of a run that diverges.
+
+    Raises:
+        ConfigError: the integration step or the servo rate cannot resolve the loops.
+    """
+    hints = []
+    substeps = settings.integration_substeps
+    for loop, keys in _loops(scenario, robot, q0, plane, settings):
+        exact = loop.exact_radius()
+        if stable(exact) and not stable(loop.integrated_radius(substeps)):
+            needed = rkg_substeps_needed(loop)
+            h = loop.period / substeps
+            rate = loop.fastest_rate
+            raise ConfigError(
+                f"simulation.integration_substeps = {substeps} cannot resolve {loop.name}: its "
+                f"fastest rate is {rate:.3g} 1/s against a Runge-Kutta-Gill step of "
+                f"{h * 1e3:.3g} ms (rate x step = {rate * h:.3g}, stable below about 2.8); "
+                + (f"raise simulation.integration_substeps to at least {needed}"
+                   if needed is not None else "no practical step resolves it")
+                + f", or change {keys}"
+            )  # fmt: skip
+        if not stable(exact):
+            if loop.name == "the servo in free space" and scenario.servo is not None:
+                raise ConfigError(
+                    f"{loop.name} is unstable at its own rate (spectral radius {exact:.3g} per "
+                    f"{loop.period * 1e3:.3g} ms period; servo.bandwidth x period = "
+                    f"{scenario.servo.bandwidth * loop.period:.3g}): lower servo.bandwidth or "
+                    "raise simulation.servo_substeps"
+                )
+            hints.append(f"{loop.name} is unstable at its sample rate (spectral radius "
+                         f"{exact:.4g} per {loop.period * 1e3:.3g} ms); change {keys}")  # fmt: skip
+    return "; ".join(hints) or (
+        "no sampled loop along the normal is unstable by the linear check; a stiff or fast "
+        "contact may still need more simulation.integration_substeps"
+    )

@@ -1,0 +1,301 @@
+"""The scenario schema: every key of a scenario file, its type, unit, default and range.
+
+Validated by pydantic in strict mode when a file is loaded: unknown keys, wrong types,
+missing values and out-of-range numbers are refused with the file and the key path in
+the message. :meth:`Scenario.replace` changes keys in code and validates again;
+:func:`json_schema` is the JSON Schema that editors use to complete and check keys.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from cmffc.exceptions import ConfigError
+
+__all__ = [
+    "ApproachSpec",
+    "ControllerSpec",
+    "ObjectSpec",
+    "RobotSpec",
+    "SafetySpec",
+    "Scenario",
+    "ServoSpec",
+    "SimulationSpec",
+    "json_schema",
+    "load",
+    "loads",
+]
+
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+PerAxis = Positive | Annotated[list[Positive], Field(min_length=6, max_length=6)]
+
+
+def _key(description: str, unit: str | None = None, **kwargs: Any) -> Any:
+    extra: dict[str, Any] | None = {"unit": unit} if unit else None
+    return Field(description=description, json_schema_extra=extra, **kwargs)
+
+
+class _Strict(BaseModel):
+    # strict: a boolean or a string is not silently read as a number
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class RobotSpec(_Strict):
+    """The arm and its start pose."""
+
+    model: str = _key(
+        '"puma560", or a URDF file (relative to the scenario file)', default="puma560"
+    )
+    tool_frame: str | None = _key("the URDF frame carrying the tool (URDF models only)",
+                                  default=None)  # fmt: skip
+    friction: bool = _key("add the toolbox's joint friction (puma560 only)", default=False)
+    q0_deg: Annotated[list[Finite], Field(min_length=1)] = _key(
+        "start joint angles, one per joint, within the joint limits", "deg"
+    )
+
+
+class ObjectSpec(_Strict):
+    """The spring–damper object of Eq. (12): a plane facing the approach."""
+
+    distance: Positive = _key("gap from the start tool point to the surface, along direction",
+                              "m")  # fmt: skip
+    direction: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
+        "approach direction in the base frame (non-zero; normalised); the surface faces it",
+        default=[1.0, 0.0, 0.0],
+    )
+    stiffness: Positive = _key("the object's stiffness Km", "N/m")
+    damping: NonNegative = _key("the object's viscosity Bm", "N·s/m")
+
+    @field_validator("direction")
+    @classmethod
+    def _nonzero(cls, v: list[float]) -> list[float]:
+        if not np.linalg.norm(v) > 1e-9:
+            raise ValueError("the approach direction must be a non-zero vector")
+        return v
+
+
+class ApproachSpec(_Strict):
+    """The 4-1-4 approach of section 4.1: a quartic speed-up, then constant speed."""
+
+    speed: Positive = _key("final approach speed", "m/s")
+    ramp_time: Positive = _key("time to reach the speed from standstill", "s")
+
+
+class ControllerSpec(_Strict):
+    """The force controller, its damping policy and the supervisor's thresholds.
+
+    The force-mode selection matrix is given either as ``force_axes`` (the axes under
+    force control) or as ``selection``, its diagonal of 0 (force) and 1 (compliance).
+    """
+
+    type: Literal["cmffc", "cmffc-joint", "hcc"] = _key(
+        "cmffc (Cartesian, Eq. 6), cmffc-joint (joint space, Eq. 7) or hcc (torque, Eq. 11)"
+    )
+    damping_policy: Literal["constant", "critical"] = _key(
+        "constant Bd, or the pose-following critical damping of Eq. 18 (Eq. 15 for hcc)",
+        default="constant",
+    )
+    desired_force: Positive = _key("desired contact force Fd, pressing on the object", "N")
+    stiffness: PerAxis = _key("desired stiffness Kd: one value or six (x, y, z, rx, ry, rz)",
+                              "N/m; N·m/rad")  # fmt: skip
+    damping: PerAxis = _key("desired damping Bd: one value or six", "N·s/m; N·m·s/rad")
+    force_gain: PerAxis = _key("force feedback gain Kf: one value or six", "1")
+    force_axes: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1)] = _key(
+        "base axes under force control (0..5 = x, y, z, rx, ry, rz), no repeats", default=[0]
+    )
+    selection: Annotated[list[Literal[0, 1]], Field(min_length=6, max_length=6)] | None = _key(
+        "the force-mode diagonal of S instead of force_axes: 0 force, 1 compliance",
+        default=None,
+    )
+    contact_threshold: Positive = _key("force that counts as contact; below desired_force",
+                                       "N", default=0.05)  # fmt: skip
+    switch_ratio: Annotated[float, Field(gt=0, le=1)] = _key(
+        "fraction of desired_force that ends the compliance mode", default=0.8
+    )
+    switch_time: NonNegative | Literal["auto"] = _key(
+        'duration of the bumpless compliance → force switch; "auto" chooses it',
+        "s",
+        default="auto",
+    )
+    damping_floor: Positive = _key("smallest critical damping used (raised and counted)",
+                                   "N·s/m", default=1.0)  # fmt: skip
+
+    @field_validator("force_axes")
+    @classmethod
+    def _unique(cls, v: list[int]) -> list[int]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"force_axes {v} names an axis twice")
+        return v
+
+    @model_validator(mode="after")
+    def _selection_agrees(self) -> ControllerSpec:
+        if self.contact_threshold >= self.desired_force:
+            raise ValueError(
+                f"contact_threshold = {self.contact_threshold} N must be below desired_force = "
+                f"{self.desired_force} N"
+            )
+        if self.selection is None:
+            return self
+        axes = [i for i, s in enumerate(self.selection) if s == 0]
+        if not axes:
+            raise ValueError("selection has no 0: no axis would be under force control")
+        if "force_axes" in self.model_fields_set and axes != self.force_axes:
+            raise ValueError(f"selection {self.selection} and force_axes {self.force_axes} differ")
+        return self.model_copy(update={"force_axes": axes})
+
+
+class ServoSpec(_Strict):
+    """The robot's own position servo: critically damped, kp = ω², kv = 2ω."""
+
+    type: Literal["resolved-acceleration", "computed-torque"] = _key(
+        "resolved-acceleration (Eq. 8, for cmffc) or computed-torque (for cmffc-joint)",
+        default="resolved-acceleration",
+    )
+    bandwidth: Positive = _key("servo bandwidth ω", "rad/s")
+
+
+class SafetySpec(_Strict):
+    """The safety guard (:mod:`cmffc.control.safety`) around a Cartesian CMFFC controller."""
+
+    enabled: bool = _key("guard the controller (type cmffc only)", default=True)
+    force_limit: Positive | None = _key(
+        "contact force that makes the tool back off; default 10 × desired_force",
+        "N",
+        default=None,
+    )
+    max_speed: Positive = _key("largest command speed (ISO 10218's reduced speed)", "m/s",
+                               default=0.25)  # fmt: skip
+    max_rotation_speed: Positive = _key("largest command rotation speed", "rad/s", default=1.0)
+    backoff_speed: Positive = _key("speed of the back-off above force_limit", "m/s", default=0.01)
+    max_force_reading: Positive = _key("largest plausible sensor reading (a typical F/T range)",
+                                       "N", default=500.0)  # fmt: skip
+
+
+class SimulationSpec(_Strict):
+    """Timing: see :class:`cmffc.simulate.Settings`."""
+
+    duration: Positive = _key("simulated time", "s", default=5.0)
+    dt: Positive = _key("controller sampling time Δt", "s", default=0.01)
+    servo_substeps: Annotated[int, Field(ge=1)] = _key("servo updates per controller sample",
+                                                       default=10)  # fmt: skip
+    integration_substeps: Annotated[int, Field(ge=1)] = _key(
+        "Runge–Kutta–Gill steps per servo update", default=1
+    )
+
+
+class Scenario(_Strict):
+    """A whole scenario file."""
+
+    name: str | None = _key("output name; default: the scenario file's name", default=None)
+    description: str = _key("free text", default="")
+    robot: RobotSpec
+    object: ObjectSpec
+    approach: ApproachSpec
+    controller: ControllerSpec
+    servo: ServoSpec | None = _key("required by cmffc and cmffc-joint, refused by hcc",
+                                   default=None)  # fmt: skip
+    safety: SafetySpec | None = _key("the guard's settings; default: on for cmffc",
+                                     default=None)  # fmt: skip
+    simulation: SimulationSpec = SimulationSpec()
+
+    def replace(self, changes: Mapping[str, Any], source: str = "replace()") -> Scenario:
+        """A new, validated scenario with dotted keys changed.
+
+        ``spec.replace({"object.stiffness": 1e5, "servo.bandwidth": 80.0})``. A key that
+        is not in the schema, or a value it does not allow, is a :class:`ConfigError`
+        naming the key; ``self`` is never changed.
+        """
+        data = self.model_dump(exclude_none=True)
+        for dotted, value in changes.items():
+            set_dotted(data, dotted, value, source)
+        return validate(data, source)
+
+
+def set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> None:
+    """Set ``data[a][b] = value`` for ``dotted = "a.b"``, checking the key exists in the schema."""
+    parts = dotted.split(".")
+    model: type[BaseModel] = Scenario
+    node = data
+    for depth, part in enumerate(parts):
+        fields = model.model_fields
+        if part not in fields:
+            where = ".".join(parts[:depth]) or "the top level"
+            raise ConfigError(
+                f"{source}: unknown scenario key {dotted!r}: {where} has no {part!r}; "
+                f"its keys are {', '.join(fields)}"
+            )
+        if depth == len(parts) - 1:
+            node[part] = value
+            return
+        annotation = fields[part].annotation
+        sub = next((a for a in getattr(annotation, "__args__", (annotation,))
+                    if isinstance(a, type) and issubclass(a, BaseModel)), None)  # fmt: skip
+        if sub is None:
+            raise ConfigError(f"{source}: scenario key {dotted!r}: {part!r} is a value, not a "
+                              "section")  # fmt: skip
+        node = node.setdefault(part, {})
+        model = sub
+
+
+def _format_error(e: ValidationError, source: str) -> str:
+    parts = []
+    for err in e.errors():
+        key = ".".join(str(p) for p in err["loc"])
+        parts.append(f"{key}: {err['msg']} (got {err.get('input')!r})")
+    return f"{source}: " + "; ".join(parts)
+
+
+def validate(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as nested mappings; errors name ``source`` and the key path."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format_error(e, source)) from e
+
+
+def loads(text: str, source: str = "<scenario>") -> Scenario:
+    """Parse and validate scenario TOML text; errors name ``source`` and the key path."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{source}: not valid TOML: {e}") from e
+    return validate(data, source)
+
+
+def load(path: str | Path) -> tuple[Scenario, Path]:
+    """Read and validate a scenario file; returns it with its folder (for relative paths).
+
+    A scenario without a ``name`` takes the file's name (without ``.toml``).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read scenario file {str(path)!r}: {e.strerror}") from e
+    spec = loads(text, str(path))
+    if spec.name is None:
+        spec = spec.model_copy(update={"name": path.stem})
+    return spec, path.parent
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of a scenario file (draft 2020-12), for editors and other tools."""
+    schema = Scenario.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "cmffc scenario"
+    return schema

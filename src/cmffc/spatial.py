@@ -1,0 +1,108 @@
+r"""Spatial helpers below every block of the diagram: references, pose errors, Eqs. (9)–(10).
+
+Nothing here knows a robot, a controller or a servo; controllers, servos, the safety
+guard and the RSI emulator all build on it, so each formula stands in one place:
+
+* :class:`CartesianReference` and :class:`JointReference`, the references a servo tracks;
+* :func:`cartesian_error`, the pose error a servo or HCC feeds back;
+* :class:`CommandDifferences`, the backward differences of Eqs. (9) and (10) that give a
+  sampled position command its velocity and acceleration.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ["CartesianReference", "CommandDifferences", "JointReference", "cartesian_error"]
+
+
+class CartesianReference(NamedTuple):
+    """A reference pose with its derivatives, base frame.
+
+    Attributes:
+        position: tool point [m], (3,).
+        rotation: tool orientation, 3×3 rotation matrix.
+        velocity: (linear [m/s]; angular [rad/s]), (6,).
+        acceleration: (linear [m/s²]; angular [rad/s²]), (6,).
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
+
+class JointReference(NamedTuple):
+    """A joint-space reference: angles [rad], velocities [rad/s], accelerations [rad/s²]."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+def cartesian_error(
+    ref_position: np.ndarray, ref_rotation: np.ndarray, pose: np.ndarray
+) -> np.ndarray:
+    r"""Pose error (position [m]; rotation vector [rad]) of a reference from ``pose``, base frame.
+
+    The rotation part is :math:`\log(R_{ref} R^T)`, the rotation that takes the tool's
+    orientation to the reference, as a base-frame rotation vector.
+    """
+    err = np.empty(6)
+    err[:3] = ref_position - pose[:3, 3]
+    err[3:] = pin.log3(ref_rotation @ pose[:3, :3].T)
+    return err
+
+
+class CommandDifferences:
+    r"""Velocity and acceleration of a sampled command by backward differences, Eqs. (9)–(10).
+
+    .. math:: \dot x(k) = \{x(k) - x(k-1)\}/\Delta t,\qquad
+              \ddot x(k) = \{\dot x(k) - \dot x(k-1)\}/\Delta t
+
+    For a Cartesian pose the angular part of :math:`\dot x` is the rotation vector
+    :math:`\log(R(k) R(k-1)^T)/\Delta t` (base frame); for a joint command (``rotation``
+    None) the difference is taken element by element.
+
+    Args:
+        dt: sampling time Δt [s], > 0.
+        position: the command before the first sample: tool position [m], (3,), or joint
+            angles [rad], (n,).
+        rotation: the tool orientation before the first sample (3×3), or None for a joint
+            command.
+    """
+
+    def __init__(self, dt: float, position: np.ndarray, rotation: np.ndarray | None = None) -> None:
+        self.dt = float(dt)
+        self.rebase(position, rotation)
+
+    def rebase(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+    ) -> None:
+        """Continue from this command (and its velocity; zero if not given) as sample k-1."""
+        self.position = position.copy()
+        self.rotation = None if rotation is None else rotation.copy()
+        size = position.size if rotation is None else 6
+        self.velocity = np.zeros(size) if velocity is None else velocity.copy()
+
+    def __call__(
+        self, position: np.ndarray, rotation: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The velocity and acceleration of command ``k``; it becomes sample k-1."""
+        dt = self.dt
+        if rotation is None or self.rotation is None:
+            velocity = (position - self.position) / dt
+        else:
+            velocity = np.empty(6)
+            velocity[:3] = (position - self.position) / dt
+            velocity[3:] = pin.log3(rotation @ self.rotation.T) / dt
+            self.rotation = rotation
+        acceleration = (velocity - self.velocity) / dt
+        self.position, self.velocity = position, velocity
+        return velocity, acceleration
