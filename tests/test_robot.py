@@ -269,3 +269,12 @@ def test_unchecked_forward_dynamics_with_a_tool_force_equals_the_checked_one(any
             any_robot.forward_dynamics(q, qd, tau),
             atol=1e-12,
         )
+
+
+def test_the_shared_sample_state_is_read_only():
+    robot = puma560()
+    s = robot.state(np.array([0.1, 0.7, -2.9, 0.3, 0.8, 0.2]), np.zeros(6))
+    for name in ("q", "qd", "pose", "jacobian", "jacobian_dot_qdot", "inertia", "coriolis",
+                 "gravity", "velocity"):  # fmt: skip
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(s, name)[0] = 1.0

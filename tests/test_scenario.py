@@ -191,3 +191,57 @@ def test_whole_numbers_are_accepted_for_floats_but_booleans_are_not():
         loads(BASE.replace("stiffness = 400.0", "stiffness = true"))
     with pytest.raises(ConfigError, match="contact_threshold"):
         loads(BASE.replace("contact_threshold = 0.05", "contact_threshold = 2.0"))
+
+
+def test_an_integration_step_too_long_for_the_contact_is_refused_with_the_fix():
+    from cmffc import paper
+    from cmffc.scenario import build
+
+    spec = paper.scenario("cmffc-critical").replace(
+        {"object.stiffness": 1e12, "object.damping": 1e10}
+    )
+    with pytest.raises(ConfigError, match="raise simulation.integration_substeps to at least"):
+        build(spec)
+
+
+def test_a_servo_too_fast_for_its_rate_is_refused():
+    from cmffc import paper
+    from cmffc.scenario import build
+
+    spec = paper.scenario("cmffc-critical").replace({"servo.bandwidth": 1e12})
+    with pytest.raises(ConfigError, match="lower servo.bandwidth"):
+        build(spec)
+
+
+def test_a_diverging_run_says_so_with_the_likely_cause_not_a_singularity():
+    from cmffc import SimulationDiverged, paper
+    from cmffc.scenario import build
+
+    spec = paper.scenario("hcc-critical").replace(
+        {"object.stiffness": 1e5, "object.damping": 1e3, "simulation.duration": 2.5}
+    )
+    built = build(spec)
+    assert "HCC force loop in contact is unstable" in built.divergence_hint
+    with pytest.raises(SimulationDiverged, match="diverged") as info:
+        built.run()
+    assert "singular" not in str(info.value)
+    assert "likely cause: the HCC force loop" in str(info.value)
+    assert 1.0 < info.value.t < 2.5
+
+
+def test_the_linear_check_passes_the_shipped_cases():
+    from cmffc import paper
+    from cmffc.scenario import build
+
+    for case in paper.CASES:
+        assert "is unstable at" not in build(paper.scenario(case)).divergence_hint
+
+
+def test_the_json_schema_has_every_key_with_its_unit():
+    from cmffc.scenario import json_schema
+
+    schema = json_schema()
+    obj = schema["$defs"]["ObjectSpec"]["properties"]
+    assert obj["stiffness"]["unit"] == "N/m"
+    assert obj["stiffness"]["exclusiveMinimum"] == 0
+    assert "description" in obj["damping"]

@@ -5,7 +5,14 @@ The core import is light: it loads numpy and Pinocchio, never matplotlib.
 
 from __future__ import annotations
 
-from cmffc.exceptions import CmffcError, ConfigError, ModelError, SensorFault, SingularityError
+from cmffc.exceptions import (
+    CmffcError,
+    ConfigError,
+    ModelError,
+    SensorFault,
+    SimulationDiverged,
+    SingularityError,
+)
 from cmffc.robot import JointFriction, Robot, RobotState
 
 __version__ = "0.1.0"
@@ -18,6 +25,7 @@ __all__ = [
     "Robot",
     "RobotState",
     "SensorFault",
+    "SimulationDiverged",
     "SingularityError",
     "__version__",
 ]
