@@ -111,9 +111,9 @@ def test_replace_validates_and_names_the_key():
     stiff = spec.replace({"object.stiffness": 1e5})
     assert stiff.object.stiffness == 1e5
     assert spec.object.stiffness == 1000.0  # the original is unchanged
-    with pytest.raises(ConfigError, match="object.stiffness"):
+    with pytest.raises(ConfigError, match=r"object\.stiffness"):
         spec.replace({"object.stiffness": -5.0})
-    with pytest.raises(ConfigError, match="unknown scenario key 'object.stifness'"):
+    with pytest.raises(ConfigError, match=r"unknown scenario key 'object\.stifness'"):
         spec.replace({"object.stifness": 1e5})
     with pytest.raises(ConfigError, match="is a value, not a section"):
         spec.replace({"object.stiffness.x": 1.0})

@@ -200,7 +200,7 @@ def test_an_integration_step_too_long_for_the_contact_is_refused_with_the_fix():
     spec = paper.scenario("cmffc-critical").replace(
         {"object.stiffness": 1e12, "object.damping": 1e10}
     )
-    with pytest.raises(ConfigError, match="raise simulation.integration_substeps to at least"):
+    with pytest.raises(ConfigError, match=r"raise simulation\.integration_substeps to at least"):
         build(spec)
 
 
@@ -209,7 +209,7 @@ def test_a_servo_too_fast_for_its_rate_is_refused():
     from cmffc.scenario import build
 
     spec = paper.scenario("cmffc-critical").replace({"servo.bandwidth": 1e12})
-    with pytest.raises(ConfigError, match="lower servo.bandwidth"):
+    with pytest.raises(ConfigError, match=r"lower servo\.bandwidth"):
         build(spec)
 
 
