@@ -81,6 +81,16 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_schema(args: argparse.Namespace) -> int:
+    import json
+
+    from cmffc.scenario import json_schema
+    from cmffc.scenario.reference import reference_markdown
+
+    print(reference_markdown() if args.markdown else json.dumps(json_schema(), indent=2))
+    return 0
+
+
 def _check_out(out: Path, force: bool) -> None:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
@@ -150,6 +160,10 @@ def _build_parser() -> argparse.ArgumentParser:
     scen = sub.add_parser("scenario", help="print a shipped scenario (to copy and edit)")
     scen.add_argument("name", nargs="?", help="case name; without it, list the cases")
     scen.set_defaults(func=_cmd_scenario)
+
+    schema = sub.add_parser("schema", help="print the scenario files' JSON Schema (for editors)")
+    schema.add_argument("--markdown", action="store_true", help="the key reference instead")
+    schema.set_defaults(func=_cmd_schema)
 
     simu = sub.add_parser("simulate", help="run a scenario file")
     simu.add_argument("file", help="scenario TOML file")

@@ -1,0 +1,51 @@
+"""Every example runs as a script and says what it should."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def run(name: str, *args: str, cwd: Path) -> str:
+    out = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True,
+                         text=True, timeout=600, cwd=cwd)  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    return out.stdout
+
+
+def test_every_example_is_tested():
+    tested = {"press_puma560.py", "stiffness_study_puma560.py", "custom_controller_puma560.py",
+              "rsi_pair_puma560.py"}  # fmt: skip
+    assert {p.name for p in EXAMPLES.glob("*.py")} == tested
+
+
+def test_press_example_prints_metrics_and_writes_a_figure(tmp_path):
+    out = run("press_puma560.py", "--out", str(tmp_path / "p"), cwd=tmp_path)
+    assert "peak_force" in out
+    assert (tmp_path / "p" / "cmffc-critical.png").stat().st_size > 10_000
+
+
+def test_stiffness_study_prints_a_row_per_stiffness(tmp_path):
+    out = run("stiffness_study_puma560.py", "--duration", "2.5", "--stiffness", "1e2", "1e3",
+              cwd=tmp_path)  # fmt: skip
+    rows = [line for line in out.splitlines()[1:] if line.strip()]
+    assert len(rows) == 2
+    assert "error" not in out
+
+
+def test_custom_controller_presses_without_losing_contact(tmp_path):
+    out = run("custom_controller_puma560.py", cwd=tmp_path)
+    assert "contact losses 0" in out
+    final = float(out.split("final ")[1].split(" N")[0])
+    assert final == pytest.approx(1.0, abs=0.05)
+
+
+def test_rsi_pair_example_runs_in_lockstep(tmp_path):
+    out = run("rsi_pair_puma560.py", "--duration", "2", cwd=tmp_path)
+    assert "listening on" in out
+    assert "late 0," in out
