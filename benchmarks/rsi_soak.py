@@ -15,7 +15,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
 from importlib import resources
 from pathlib import Path
 
@@ -41,14 +40,15 @@ def main() -> None:
         client = subprocess.Popen([*cli, "rsi", str(scenario), *common, "--listen",
                                    f"127.0.0.1:{port}", "--cpu", "1"],
                                   stdout=subprocess.PIPE, text=True)  # fmt: skip
-        time.sleep(2.0)
+        assert client.stdout is not None
+        listening = client.stdout.readline()  # printed once the client's socket is bound
         robot = subprocess.run([*cli, "emulate-rsi", "--scenario", str(scenario), *common,
                                 "--target", f"127.0.0.1:{port}", "--duration", str(seconds),
                                 "--cpu", "0"], capture_output=True, text=True)  # fmt: skip
         out, _ = client.communicate(timeout=60)
     print(f"RSI soak: {args.cycle} ms cycle, {args.minutes:g} min")
     print(robot.stdout.strip())
-    print(out.strip())
+    print((listening + out).strip())
 
 
 if __name__ == "__main__":
