@@ -70,13 +70,18 @@ def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, dur
     )  # fmt: skip
     first = client.stdout.readline()  # printed once the socket is bound
     assert "listening on" in first, first + client.stdout.read()
-    emulator = subprocess.run(
+    emulator = subprocess.Popen(
         [*CLI, "emulate-rsi", "--scenario", scenario, *common, "--cycle", str(cycle_ms),
          "--target", f"127.0.0.1:{port}", "--duration", str(duration), "--timeout", "0",
          "--out", str(tmp_path / "e")],
-        capture_output=True, text=True, timeout=duration * 60 + 120,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    out, _ = client.communicate(timeout=120)
+    out, _ = client.communicate(timeout=duration * 60 + 120)
+    if client.returncode != 0:  # a refused client: the robot would wait for it in vain
+        emulator.kill()
+    robot_out, robot_err = emulator.communicate(timeout=120)
+    emulator = subprocess.CompletedProcess(emulator.args, emulator.returncode, robot_out,
+                                           robot_err)  # fmt: skip
     csv = tmp_path / "e" / "rsi-emulator.csv"
     data = np.genfromtxt(csv, delimiter=",", names=True) if csv.exists() else None
     return emulator, client.returncode, first + out, data
