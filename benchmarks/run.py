@@ -155,7 +155,7 @@ def main() -> None:
     parser.add_argument("--json", help="also write the numbers to this JSON file")
     args = parser.parse_args()
     steps = 20_000 if args.quick else 100_000
-    compare = 0.5 if args.quick else 5.0
+    compare = 2.0 if args.quick else 5.0  # the object is touched at 1.59 s
     long_run = 60.0 if args.quick else 600.0
     results: dict[str, object] = {}
     cores = len(os.sched_getaffinity(0))
