@@ -34,6 +34,7 @@ nav:
   - Getting started: index.md
   - The paper, equation by equation: paper.md
   - Scenario files: scenarios.md
+  - Parameter studies: studies.md
   - The robot model: robot.md
   - Safety: safety.md
   - KUKA RSI on a real robot: rsi.md
@@ -46,4 +47,5 @@ nav:
       - Servos, plant and simulation: reference/simulate.md
       - Scenarios: reference/scenario.md
       - Results and analysis: reference/results.md
+      - Parameter studies: reference/sweep.md
       - RSI: reference/rsi.md

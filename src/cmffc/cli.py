@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -140,6 +141,40 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from contextlib import nullcontext
+
+    from cmffc import sweep
+
+    out = Path(args.out)
+    if (out / sweep.RESULTS).exists() and not (args.resume or args.force):
+        raise ConfigError(
+            f"--out {str(out)!r} already holds {sweep.RESULTS}: pass --resume to continue that "
+            "study or --force to start it again"
+        )
+    _check_out(out, args.force or args.resume)
+    spec = sweep.load_spec(args.file)
+    context = sweep.dask_executor(args.dask, args.workers) if args.dask else nullcontext(None)
+    started = time.monotonic()
+    with context as executor:
+        frame = sweep.run(spec, workers=args.workers, executor=executor, out=out,
+                          resume=args.resume, traces=args.traces, progress=True)  # fmt: skip
+    ok = int((frame["status"] == "ok").sum())
+    print(f"{len(frame)} runs: {ok} ok, {len(frame) - ok} errors ({frame.attrs['ran']} run now, "
+          f"{frame.attrs['skipped']} already done), {time.monotonic() - started:.1f} s; "
+          f"wrote {out / sweep.RESULTS}")  # fmt: skip
+    for _, row in frame[frame["status"] != "ok"].head(5).iterrows():
+        print(f"  run {row['run']}: {row['error']}")
+    if args.plot:
+        from cmffc.plotting import plot_sweep, save_figure
+
+        for metric in args.plot:
+            print(
+                f"wrote {save_figure(plot_sweep(frame, metric, spec.keys), out / f'{metric}.png')}"
+            )
+    return 0
+
+
 _MARKER = ".cmffc-output"
 
 
@@ -170,6 +205,22 @@ def _build_parser() -> argparse.ArgumentParser:
     simu.add_argument("--out", required=True, help="output directory")
     simu.add_argument("--force", action="store_true", help="write into a non-empty directory")
     simu.set_defaults(func=_cmd_simulate)
+
+    swp = sub.add_parser("sweep", help="run a parameter study (a sweep file) into a Parquet table")
+    swp.add_argument("file", help="sweep TOML file")
+    swp.add_argument("--out", required=True, help="output directory")
+    swp.add_argument("--workers", type=int, help="worker processes (default: the cores)")
+    swp.add_argument("--dask", help="'local' (a LocalCluster) or tcp://HOST:PORT of a scheduler")
+    swp.add_argument("--resume", action="store_true", help="skip the runs already done")
+    swp.add_argument("--traces", action="store_true", help="also write traces.parquet")
+    swp.add_argument(
+        "--plot",
+        action="append",
+        metavar="METRIC",
+        help="draw METRIC over the varied keys (repeatable)",
+    )
+    swp.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    swp.set_defaults(func=_cmd_sweep)
 
     repro = sub.add_parser("reproduce", help="reproduce the paper's figures 4-9 and REPORT.md")
     repro.add_argument("--out", required=True, help="output directory")

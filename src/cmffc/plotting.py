@@ -7,6 +7,7 @@ along the base axis under force control (x, y, z, rx, ry, rz of the base frame).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,7 +18,14 @@ from cmffc.results import AXES
 if TYPE_CHECKING:
     from cmffc.results import SimulationResult
 
-__all__ = ["paper_figures", "plot_damping", "plot_force", "plot_result", "save_figure"]
+__all__ = [
+    "paper_figures",
+    "plot_damping",
+    "plot_force",
+    "plot_result",
+    "plot_sweep",
+    "save_figure",
+]
 
 #: Paper figure number → (case, what it shows).
 FIGURES = {
@@ -147,6 +155,60 @@ def plot_result(result: SimulationResult, fig: Any = None) -> Any:
     top.set_xlabel("")
     plot_damping(result, ax=bottom)
     fig.suptitle(result.name)
+    return fig
+
+
+def _log_spaced(values: np.ndarray) -> bool:
+    """Positive values spanning two decades or more: drawn on a log axis."""
+    return bool(np.all(values > 0) and values.max() / values.min() >= 100.0)
+
+
+def plot_sweep(frame: Any, metric: str, keys: Sequence[str]) -> Any:
+    """A sweep's ``metric`` over its varied keys; returns the figure.
+
+    One varied key: a line (the mean over repeated values). Two or more on a grid: a heat
+    map over the first two (the mean over the others). Scattered values (a random sweep):
+    the points, coloured by the metric. Log axes where a key spans two decades or more.
+
+    Raises:
+        ConfigError: ``metric`` is not a column of the table, or nothing ran.
+    """
+    from cmffc.exceptions import ConfigError
+
+    if metric not in frame.columns or metric in ("run", "hash", "status", "error"):
+        metrics = ", ".join(c for c in frame.columns if c not in keys)
+        raise ConfigError(f"--plot {metric!r}: not a metric of the sweep; use one of {metrics}")
+    ok = frame[frame["status"] == "ok"]
+    if ok.empty:
+        raise ConfigError(f"--plot {metric}: no run of the sweep succeeded")
+    varied = [k for k in keys if ok[k].nunique() > 1] or list(keys[:1])
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
+    x = varied[0]
+    if len(varied) == 1:
+        mean = ok.groupby(x)[metric].mean()
+        ax.plot(mean.index.to_numpy(dtype=float), mean.to_numpy(dtype=float), "o-")
+        ax.set_ylabel(metric)
+        if _log_spaced(mean.index.to_numpy(dtype=float)):
+            ax.set_xscale("log")
+    elif ok[x].nunique() * ok[varied[1]].nunique() <= len(ok):
+        table = ok.pivot_table(index=varied[1], columns=x, values=metric, aggfunc="mean")
+        image = ax.imshow(table.to_numpy(dtype=float), origin="lower", aspect="auto")
+        ax.set_xticks(range(table.shape[1]), [f"{v:g}" for v in table.columns])
+        ax.set_yticks(range(table.shape[0]), [f"{v:g}" for v in table.index])
+        ax.set_ylabel(varied[1])
+        fig.colorbar(image, ax=ax, label=metric)
+    else:
+        points = ax.scatter(ok[x], ok[varied[1]], c=ok[metric])
+        for key, axis in ((x, "x"), (varied[1], "y")):
+            if _log_spaced(ok[key].to_numpy(dtype=float)):
+                getattr(ax, f"set_{axis}scale")("log")
+        ax.set_ylabel(varied[1])
+        fig.colorbar(points, ax=ax, label=metric)
+    ax.set_xlabel(x)
+    ax.set_title(f"{metric} over {', '.join(varied)} ({len(ok)} of {len(frame)} runs ok)")
+    if len(varied) == 1 or not ax.images:
+        ax.grid(alpha=0.3)
     return fig
 
 

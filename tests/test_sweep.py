@@ -1,0 +1,176 @@
+"""Parameter studies: deterministic tables, any executor, errors as rows, resume after a kill."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cmffc import ConfigError, paper, sweep
+from cmffc.analysis import summarise
+from cmffc.cli import main
+from cmffc.scenario import build
+
+SHORT = {"simulation.duration": 2.0}  # contact at 1.59 s: enough to press, quicker
+ISSUE_SWEEP = """
+scenario = "cmffc-critical"
+[grid]
+"object.stiffness" = [1e2, 1e3, 1e4, 1e5]
+"controller.damping" = [10.0, 20.0, 40.0]
+"""
+
+
+def spec(grid, **sections):
+    return {"scenario": "cmffc-critical", "grid": grid, **sections}
+
+
+@pytest.fixture(scope="module")
+def issue_tables(tmp_path_factory):
+    """The issue's 12-run sweep on a 2-process pool and on a 2-worker Dask LocalCluster."""
+    folder = tmp_path_factory.mktemp("sweep")
+    path = folder / "sweep.toml"
+    path.write_text(ISSUE_SWEEP)
+    pool = sweep.run(path, workers=2, out=folder / "pool")
+    with sweep.dask_executor("local", workers=2) as executor:
+        dask = sweep.run(path, executor=executor, out=folder / "dask")
+    return pool, dask, folder
+
+
+def test_the_issue_sweep_gives_one_table_on_a_pool_and_on_dask(issue_tables):
+    pool, dask, folder = issue_tables
+    assert len(pool) == 12
+    assert list(pool["status"]) == ["ok"] * 12
+    pd.testing.assert_frame_equal(pool, dask)
+    on_disk = pd.read_parquet(folder / "pool" / sweep.RESULTS)
+    pd.testing.assert_frame_equal(on_disk, pool)
+    assert {"object.stiffness", "controller.damping", *sweep.METRICS} <= set(pool.columns)
+    # deterministic order: the last grid key varies fastest
+    assert list(pool["object.stiffness"][:4]) == [1e2, 1e2, 1e2, 1e3]
+    assert list(pool["controller.damping"][:4]) == [10.0, 20.0, 40.0, 10.0]
+
+
+def test_a_row_equals_a_direct_simulation_of_its_scenario(issue_tables):
+    pool, _, _ = issue_tables
+    row = pool.iloc[7]
+    changes = {"object.stiffness": row["object.stiffness"],
+               "controller.damping": row["controller.damping"]}  # fmt: skip
+    direct = summarise(build(paper.scenario("cmffc-critical").replace(changes)).run())
+    for metric, value in direct.as_dict().items():
+        assert row[metric] == pytest.approx(value, rel=1e-12, nan_ok=True), metric
+
+
+def test_an_invalid_value_is_an_error_row_and_the_others_run():
+    grid = {"object.stiffness": [1e3, -5.0, 1e4], "simulation.duration": [2.0]}
+    frame = sweep.run(spec(grid), executor=cf.ThreadPoolExecutor(2))
+    assert list(frame["status"]) == ["ok", "error", "ok"]
+    assert "object.stiffness" in frame["error"][1]
+    assert np.isnan(frame["peak_force"][1])
+    assert frame["error"][0] == ""
+
+
+def test_a_run_that_fails_is_an_error_row_with_its_message():
+    frame = sweep.run(spec({"object.stiffness": [1e3, 1e12], "simulation.duration": [2.0]}),
+                      executor=cf.ThreadPoolExecutor(1))  # fmt: skip
+    assert list(frame["status"]) == ["ok", "error"]
+    assert "integration_substeps" in frame["error"][1]
+
+
+@pytest.mark.parametrize(
+    ("sweep_spec", "message"),
+    [
+        (spec({"object.stifness": [1.0]}), "unknown scenario key 'object.stifness'"),
+        (spec({"object.stiffness": [1.0]}, zip={"object.stiffness": [2.0]}), "two sections"),
+        (spec({}, zip={"object.damping": [1.0, 2.0], "approach.speed": [0.01]}), "differ"),
+        (spec({}, random={"n": 2, "servo.bandwidth": {"low": 5.0, "high": 1.0}}), "below"),
+        ({"scenario": "no-such-case.toml"}, "cannot read scenario file"),
+        (spec({}, colour="red"), "colour"),
+    ],
+)
+def test_an_invalid_sweep_is_refused_before_any_run(sweep_spec, message):
+    with pytest.raises(ConfigError, match=message):
+        sweep.run(sweep_spec, executor=cf.ThreadPoolExecutor(1))
+
+
+def test_random_draws_are_seeded_and_within_their_ranges():
+    random = {"n": 5, "seed": 3, "object.stiffness": {"low": 1e2, "high": 1e6, "scale": "log"},
+              "servo.bandwidth": {"low": 30.0, "high": 80.0}}  # fmt: skip
+    first = sweep.expand(sweep.load_spec(spec({}, random=random)))
+    again = sweep.expand(sweep.load_spec(spec({}, random=random)))
+    assert [r.changes for r in first] == [r.changes for r in again]
+    km = np.array([r.changes["object.stiffness"] for r in first])
+    assert np.all((km >= 1e2) & (km <= 1e6))
+    assert len({r.hash for r in first}) == 5
+
+
+def test_zip_keys_vary_together_inside_the_grid():
+    runs = sweep.expand(sweep.load_spec(spec(
+        {"controller.damping": [10.0, 20.0]},
+        zip={"object.stiffness": [1e3, 1e4], "object.damping": [10.0, 100.0]},
+    )))  # fmt: skip
+    assert [(r.changes["controller.damping"], r.changes["object.stiffness"],
+             r.changes["object.damping"]) for r in runs] == [
+        (10.0, 1e3, 10.0), (10.0, 1e4, 100.0), (20.0, 1e3, 10.0), (20.0, 1e4, 100.0)]  # fmt: skip
+
+
+def test_traces_are_written_in_long_format(tmp_path):
+    frame = sweep.run(spec({"object.stiffness": [1e3, 1e4], "simulation.duration": [2.0]}),
+                      executor=cf.ThreadPoolExecutor(2), out=tmp_path, traces=True)  # fmt: skip
+    traces = pd.read_parquet(tmp_path / sweep.TRACES)
+    assert set(traces.columns) >= {"run", "hash", "t", "contact_force", "damping", "mode"}
+    assert len(traces) == 2 * 200
+    first = traces[traces["run"] == 0]
+    assert first["contact_force"].max() == pytest.approx(frame["peak_force"][0])
+
+
+def test_resume_after_a_kill_repeats_no_finished_run(tmp_path):
+    study = tmp_path / "study.toml"
+    study.write_text('scenario = "cmffc-critical"\n[grid]\n"simulation.duration" = [2.0]\n'
+                     '"object.stiffness" = [500.0, 1e3, 2e3, 4e3, 8e3, 1.6e4]\n')  # fmt: skip
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "cmffc.cli", "sweep", str(study), "--out", str(out),
+               "--workers", "1"]  # fmt: skip
+    first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    journal = out / sweep.JOURNAL
+    give_up = time.monotonic() + 300
+    while not (journal.exists() and len(journal.read_text().splitlines()) >= 2):
+        assert first.poll() is None, "the study ended before it could be killed"
+        assert time.monotonic() < give_up, "no run finished"
+        time.sleep(0.05)
+    first.send_signal(signal.SIGKILL)
+    first.wait(timeout=60)
+    done = [json.loads(line)["hash"] for line in journal.read_text().splitlines()]
+    assert not (out / sweep.RESULTS).exists()
+    again = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"({6 - len(done)} run now, {len(done)} already done)" in again.stdout
+    table = pd.read_parquet(out / sweep.RESULTS)
+    assert list(table["status"]) == ["ok"] * 6
+    assert set(done) <= set(table["hash"])
+
+
+def test_the_cli_refuses_to_overwrite_a_study_without_resume_or_force(tmp_path, capsys):
+    study = tmp_path / "s.toml"
+    study.write_text('scenario = "cmffc-critical"\n[grid]\n"simulation.duration" = [2.0]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(study), "--out", str(out), "--workers", "1",
+                 "--plot", "peak_force"]) == 0  # fmt: skip
+    assert (out / "peak_force.png").exists()
+    assert main(["sweep", str(study), "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["sweep", str(study), "--out", str(out), "--resume"]) == 0
+    assert "(0 run now, 1 already done)" in capsys.readouterr().out
+
+
+def test_a_plot_of_an_unknown_metric_names_the_metrics(tmp_path, capsys):
+    study = tmp_path / "s.toml"
+    study.write_text('scenario = "cmffc-critical"\n[grid]\n"simulation.duration" = [2.0]\n')
+    assert main(["sweep", str(study), "--out", str(tmp_path / "o"), "--workers", "1",
+                 "--plot", "beauty"]) == 2  # fmt: skip
+    assert "peak_force" in capsys.readouterr().err
