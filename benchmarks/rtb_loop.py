@@ -17,16 +17,21 @@ import warnings
 import numpy as np
 
 
-def run(duration: float = 5.0) -> np.ndarray:
-    """Simulate ``duration`` seconds; returns the contact-force trace [N], one per sample."""
+def run(duration: float = 5.0, servo_steps: int = 10, bandwidth: float = 50.0) -> np.ndarray:
+    """Simulate ``duration`` seconds; returns the contact-force trace [N], one per sample.
+
+    ``servo_steps`` servo updates (each one RKG step) per 10-ms sample; servo gains
+    kp = bandwidth², kv = 2·bandwidth. The paper's case: 10 and 50; the equal-work
+    setting of ``benchmarks/run.py``: 1 and 30 (kp = 900, kv = 60).
+    """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         import roboticstoolbox as rtb
 
         robot = rtb.models.DH.Puma560().nofriction(True, True)
-    dt, servo_steps = 0.01, 10
+    dt = 0.01
     h = dt / servo_steps
-    kp, kv = 50.0**2, 2 * 50.0
+    kp, kv = bandwidth**2, 2 * bandwidth
     bd0, kd, kf, fd = 20.0, 400.0, 1.0, 1.0
     km, bm = 1000.0, 10.0
     q = np.radians([0.0, 45.0, -180.0, 0.0, 45.0, 0.0])

@@ -34,9 +34,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 
 def _with_duration(case: str, duration: float):
-    spec = paper.scenario(case)
-    sim = spec.simulation.model_copy(update={"duration": duration})
-    return spec.model_copy(update={"simulation": sim})
+    return paper.scenario(case).replace({"simulation.duration": duration})
 
 
 def recorded_samples(case: str) -> tuple[object, list]:
@@ -192,6 +190,14 @@ def main() -> None:
         print(f"Same loop on roboticstoolbox-python ({compare:g} s simulated): {rtb_wall:.2f} s;"
               f" cmffc {ours:.3f} s; ratio {rtb_wall / ours:.0f}x")  # fmt: skip
         results["rtb_ratio"] = rtb_wall / ours
+        t0 = time.perf_counter()
+        rtb_loop.run(compare, servo_steps=1, bandwidth=30.0)
+        rtb_equal = time.perf_counter() - t0
+        ours_equal = _short(compare, EQUAL_WORK)
+        print(f"Equal work (servo and RKG at the 10-ms sample, kp = 900, kv = 60; {compare:g} s):"
+              f" toolbox {rtb_equal:.2f} s, cmffc {ours_equal:.3f} s, ratio "
+              f"{rtb_equal / ours_equal:.0f}x")  # fmt: skip
+        results["rtb_equal_work_ratio"] = rtb_equal / ours_equal
 
     floor, counts = pinocchio_floor("cmffc-critical")
     calls = sum(counts.values())
@@ -201,8 +207,15 @@ def main() -> None:
         print(f"    {name:36s} {count:7d} calls")
     results["floor_s"] = floor
 
+    runs = 16 if args.quick else 64
+    pairs = [(sweep_wall(runs, 1), sweep_wall(runs, 2)) for _ in range(3)]  # interleaved
+    one, two = (float(np.median(v)) for v in zip(*pairs, strict=True))
+    print(f"\nSweep of {runs} runs (2 s each, median of 3 interleaved pairs): 1 worker "
+          f"{one:.1f} s, 2 workers {two:.1f} s, speed-up {one / two:.2f}x")  # fmt: skip
+    results["sweep_speedup"] = one / two
+
     rss_short, rss_long = peak_rss_mb(long_run / 10), peak_rss_mb(long_run)
-    log_mb = long_run / 0.01 * (8 * 14 + 40) / 1e6
+    log_mb = long_run / 0.01 * (8 * 41 + 40 + 48) / 1e6
     print(f"\nMemory: peak RSS {rss_short:.0f} MB for {long_run / 10:g} s simulated, "
           f"{rss_long:.0f} MB for {long_run:g} s (the preallocated log of the long run is "
           f"{log_mb:.0f} MB)")  # fmt: skip
@@ -211,9 +224,30 @@ def main() -> None:
         Path(args.json).write_text(json.dumps(results, indent=2))
 
 
-def _short(duration: float) -> float:
+#: The equal-work setting: servo and one RKG step per 10-ms sample, kp = 900, kv = 60.
+EQUAL_WORK = {"simulation.servo_substeps": 1, "servo.bandwidth": 30.0}
+
+
+def _short(duration: float, changes: dict[str, object] | None = None) -> float:
+    """Wall time [s] of one cmffc-critical run of ``duration`` s (median of 3)."""
+    spec = _with_duration("cmffc-critical", duration).replace(changes or {})
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        paper.run("cmffc-critical", spec)
+        walls.append(time.perf_counter() - t0)
+    return float(np.median(walls))
+
+
+def sweep_wall(runs: int, workers: int) -> float:
+    """Wall time [s] of a sweep of ``runs`` 2-s runs on ``workers`` processes."""
+    from cmffc import sweep
+
+    stiffness = list(np.geomspace(1e2, 1e4, runs))
+    spec = {"scenario": "cmffc-critical",
+            "grid": {"simulation.duration": [2.0], "object.stiffness": stiffness}}  # fmt: skip
     t0 = time.perf_counter()
-    paper.run("cmffc-critical", _with_duration("cmffc-critical", duration))
+    sweep.run(spec, workers=workers)
     return time.perf_counter() - t0
 
 

@@ -360,7 +360,8 @@ def run(
     report = _progress(progress, len(unique))
     report(len(unique) - len(todo))
     own = executor is None
-    pool = executor or cf.ProcessPoolExecutor(max_workers=workers or _cores())
+    pool = executor or cf.ProcessPoolExecutor(max_workers=workers or _cores(),
+                                              initializer=_single_threaded)  # fmt: skip
     new_rows: list[dict[str, Any]] = []
     try:
         futures = [pool.submit(_task, r, str(sweep.folder), traces) for r in todo]
@@ -403,6 +404,17 @@ def _write_traces(folder: Path, new_rows: list[dict[str, Any]]) -> None:
                           ignore_index=True)  # fmt: skip
     if len(fresh):
         _write_atomic(fresh.sort_values(["run", "t"], kind="stable"), path)
+
+
+def _single_threaded() -> None:
+    """Run a worker's BLAS on one thread.
+
+    A run's 6×6 algebra gains nothing from more, and two workers' thread pools spinning on
+    two cores cost about a quarter of the speed-up (measured: 1.4x against 1.7-2x).
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
 
 
 def _cores() -> int:
