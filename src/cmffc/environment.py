@@ -14,7 +14,7 @@ separates). The contact-force magnitude reported to users is that max(...) ≥ 0
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +39,8 @@ class Plane:
     normal: np.ndarray
     stiffness: float
     damping: float
+    _normal: tuple[float, float, float] = field(init=False, repr=False, compare=False)
+    _level: float = field(init=False, repr=False, compare=False)
 
     def __init__(
         self, point: npt.ArrayLike, normal: npt.ArrayLike, stiffness: float, damping: float
@@ -58,6 +60,9 @@ class Plane:
         object.__setattr__(self, "normal", n / length)
         object.__setattr__(self, "stiffness", float(stiffness))
         object.__setattr__(self, "damping", float(damping))
+        normal_floats = tuple(float(v) for v in n / length)
+        object.__setattr__(self, "_normal", normal_floats)
+        object.__setattr__(self, "_level", float(np.dot(normal_floats, p)))
 
     def penetration(self, position: np.ndarray) -> float:
         """Depth δ [m] of the tool point below the surface (negative when outside)."""
@@ -65,11 +70,15 @@ class Plane:
 
     def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
         """Magnitude of the contact force [N] (≥ 0) at tool position [m] and velocity [m/s]."""
-        depth = self.normal @ (self.point - position)
+        # plain floats: the plant calls this four times per integration step
+        nx, ny, nz = self._normal
+        px, py, pz = position.tolist()
+        depth = self._level - (nx * px + ny * py + nz * pz)
         if depth <= 0.0:
             return 0.0
-        force = self.stiffness * depth - self.damping * (self.normal @ velocity)
-        return float(force) if force > 0.0 else 0.0
+        vx, vy, vz = velocity.tolist()
+        force = self.stiffness * depth - self.damping * (nx * vx + ny * vy + nz * vz)
+        return force if force > 0.0 else 0.0
 
     def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
