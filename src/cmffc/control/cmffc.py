@@ -20,6 +20,7 @@ The command's velocity and acceleration are the backward differences of Eqs. (9)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import cast
 
 import numpy as np
@@ -76,6 +77,7 @@ class _CmffcBase:
         force_gain: npt.ArrayLike,
         dt: float,
         critical: CriticalDamping | None = None,
+        inertia: Callable[[Sample], np.ndarray] | None = None,
     ) -> None:
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt = {dt!r} s; the sampling time must be finite and > 0")
@@ -84,6 +86,7 @@ class _CmffcBase:
         self.stiffness, self.damping, self.force_gain = model_gains(stiffness, damping, force_gain)
         self.dt = float(dt)
         self.critical = critical
+        self.inertia = inertia
         if critical is not None and critical.law != "cmffc":
             raise ConfigError("CMFFC uses the critical damping of Eq. (18): law='cmffc'")
 
@@ -111,7 +114,10 @@ class _CmffcBase:
     def _damping(self, phase: Phase, sample: Sample) -> np.ndarray:
         if self.critical is None or phase.mode == APPROACH:
             return self.damping
-        mx = self.robot.state(sample.q, sample.qd).cartesian_inertia_diagonal
+        if self.inertia is None:
+            mx = self.robot.state(sample.q, sample.qd).cartesian_inertia_diagonal
+        else:
+            mx = self.inertia(sample)
         return self.critical.apply(
             self.damping, mx, self.stiffness, self.force_gain, phase.selection
         )
@@ -140,6 +146,9 @@ class CartesianCmffc(_CmffcBase):
         force_gain: :math:`K_f` per axis, > 0.
         dt: sampling time Δt [s].
         critical: pose-following critical damping (Eq. 18), or None for constant damping.
+        inertia: where the critical damping takes the diagonal of Mx from (a function of
+            the sample); None: the robot's at the measured pose. A reduced model of the
+            loop (:mod:`cmffc.contact`) freezes it at the contact pose.
     """
 
     output: Output = "cartesian"

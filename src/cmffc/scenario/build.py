@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supervisor
 from cmffc.control.safety import Guard, Limits
-from cmffc.control.types import Controller
+from cmffc.control.types import Controller, Sample
 from cmffc.environment import Plane
 from cmffc.exceptions import ConfigError, SimulationDiverged
 from cmffc.results import SimulationResult
@@ -20,7 +22,7 @@ from cmffc.servo import make_servo
 from cmffc.simulate import Servo, Settings, simulate
 from cmffc.trajectory import Approach414
 
-__all__ = ["Built", "build", "run"]
+__all__ = ["Built", "build", "cartesian_controller", "run"]
 
 
 @dataclass
@@ -34,6 +36,7 @@ class Built:
     servo: Servo | None
     settings: Settings
     q0: np.ndarray
+    approach: Approach414
     #: what a divergence of this run would most likely come from (see :mod:`cmffc.stability`)
     divergence_hint: str = ""
 
@@ -110,20 +113,11 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
     check_reachable(robot, q0, approach, scenario, 10.0 * c.desired_force / obj.stiffness)
     hcc = c.type == "hcc"
-    supervisor = Supervisor(
-        approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
-        compliance_phase=not hcc, contact_threshold=c.contact_threshold,
-        switch_ratio=c.switch_ratio,
-        switch_time=None if c.switch_time == "auto" else float(c.switch_time),
-    )  # fmt: skip
-    critical = None
-    if c.damping_policy == "critical":
-        km, bm = np.zeros(6), np.zeros(6)
-        km[:3], bm[:3] = obj.stiffness * direction**2, obj.damping * direction**2
-        critical = CriticalDamping("hcc" if hcc else "cmffc", tuple(c.force_axes), km, bm,
-                                   floor=c.damping_floor)  # fmt: skip
+    supervisor = _supervisor(scenario, approach, plane)
+    critical = _critical(scenario, direction)
     sim = scenario.simulation
-    gains = {"stiffness": c.stiffness, "damping": c.damping, "force_gain": c.force_gain}
+    gains: dict[str, Any] = {"stiffness": c.stiffness, "damping": c.damping,
+                             "force_gain": c.force_gain}  # fmt: skip
     controller: Controller
     servo: Servo | None = None
     if c.type != "cmffc" and scenario.safety is not None and scenario.safety.enabled:
@@ -137,15 +131,55 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
         controller = Hcc(robot, supervisor, critical=critical, **gains)
     elif c.type == "cmffc":
         servo = _servo(scenario.servo, robot, c.type)
-        cmffc = CartesianCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
-        controller = _guard(scenario, cmffc)
+        controller = cartesian_controller(scenario, robot, approach, plane)
     else:
         servo = _servo(scenario.servo, robot, c.type)
         controller = JointCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
     settings = Settings(sim.duration, sim.dt, sim.servo_substeps if servo else 1,
                         sim.integration_substeps)  # fmt: skip
     hint = check_numerics(scenario, robot, q0, plane, settings)
-    return Built(scenario, robot, plane, controller, servo, settings, q0, hint)
+    return Built(scenario, robot, plane, controller, servo, settings, q0, approach, hint)
+
+
+def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supervisor:
+    c = scenario.controller
+    return Supervisor(
+        approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
+        compliance_phase=c.type != "hcc", contact_threshold=c.contact_threshold,
+        switch_ratio=c.switch_ratio,
+        switch_time=None if c.switch_time == "auto" else float(c.switch_time),
+    )  # fmt: skip
+
+
+def _critical(scenario: Scenario, direction: np.ndarray) -> CriticalDamping | None:
+    c, obj = scenario.controller, scenario.object
+    if c.damping_policy != "critical":
+        return None
+    km, bm = np.zeros(6), np.zeros(6)
+    km[:3], bm[:3] = obj.stiffness * direction**2, obj.damping * direction**2
+    return CriticalDamping("hcc" if c.type == "hcc" else "cmffc", tuple(c.force_axes), km, bm,
+                           floor=c.damping_floor)  # fmt: skip
+
+
+def cartesian_controller(
+    scenario: Scenario,
+    robot: Robot,
+    approach: Approach414,
+    plane: Plane,
+    inertia: Callable[[Sample], np.ndarray] | None = None,
+) -> Controller:
+    """A fresh Cartesian CMFFC controller of ``scenario``, behind its guard if enabled.
+
+    ``inertia`` is passed to :class:`~cmffc.control.cmffc.CartesianCmffc` (a reduced
+    model of the loop freezes Mx at the contact pose).
+    """
+    c = scenario.controller
+    direction = -plane.normal
+    cmffc = CartesianCmffc(robot, _supervisor(scenario, approach, plane),
+                           dt=scenario.simulation.dt, critical=_critical(scenario, direction),
+                           inertia=inertia, stiffness=c.stiffness, damping=c.damping,
+                           force_gain=c.force_gain)  # fmt: skip
+    return _guard(scenario, cmffc)
 
 
 def _servo(spec: ServoSpec | None, robot: Robot, controller_type: str) -> Servo:
