@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -175,6 +176,91 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _built_scenario(text: str) -> Any:
+    from cmffc import paper
+    from cmffc.scenario import build, load
+
+    if text in paper.CASES:
+        return build(paper.scenario(text), Path.cwd()), Path.cwd()
+    spec, folder = load(text)
+    return build(spec, folder), folder
+
+
+def _cmd_analyse(args: argparse.Namespace) -> int:
+    import json
+
+    from cmffc.contact import analyse
+
+    built, _ = _built_scenario(args.scenario)
+    a = analyse(built, delay=args.delay)
+    if args.json:
+        print(json.dumps(a.as_dict(), indent=2))
+        return 0
+    m, p = a.model, a.predicted
+    print(f"contact loop of {built.scenario.name} along the object's normal (force mode)")
+    print(
+        f"  effective mass {m.mass:.3g} kg (Mx on the force axis {m.cartesian_inertia:.3g} kg), "
+        f"object Km {m.object_stiffness:g} N/m, Bm {m.object_damping:g} N s/m"
+    )
+    print(
+        f"  Bd {m.damping:.4g} N s/m, Kd {m.stiffness:g} N/m, Kf {m.force_gain:g}, dt "
+        f"{m.dt * 1e3:g} ms, servo {m.servo_bandwidth:g} rad/s x {m.servo_substeps}, "
+        f"sensor delay {m.delay} samples"
+    )
+    print(f"stable              {a.stable}")
+    print(
+        f"spectral_radius     {a.spectral_radius:.6g} per sample "
+        f"(compliance mode {a.compliance_radius:.6g})"
+    )
+    print(f"damping_ratio       {a.damping_ratio:.4g} (dominant pole)")
+    print("eigenvalues         " + ", ".join(f"{complex(v):.4g}" for v in a.eigenvalues))
+    print(
+        f"physical bound      {a.physical_bound:.4g} N on the first peak at "
+        f"{built.approach.speed * 1e3:g} mm/s and {m.dt * 1e3:g} ms"
+    )
+    print(
+        f"predicted           peak_force {p.peak_force:.4g} N, overshoot_percent "
+        f"{p.overshoot_percent:.3g}, settling_time {p.settling_time:.3g} s, "
+        f"contact_losses {p.contact_losses}"
+    )
+    return 0
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    import json
+
+    import tomli_w
+
+    from cmffc.tuning import tune
+
+    built, folder = _built_scenario(args.scenario)
+    result = tune(built, max_peak=args.max_peak, folder=folder)
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        d, p = result.design, result.predicted
+        axis = (
+            "xyz"[built.scenario.controller.force_axes[0]]
+            if built.scenario.controller.force_axes[0] < 3
+            else str(built.scenario.controller.force_axes[0])
+        )
+        print(
+            f"force axis {axis}: Bd {d.damping:.4g} N s/m, Kd {d.stiffness:g} N/m, "
+            f"Kf {d.force_gain:g} (bandwidth {d.bandwidth:.3g} 1/s, spectral radius "
+            f"{d.spectral_radius:.4g})"
+        )
+        print(
+            f"approach speed {result.approach_speed * 1e3:.3g} mm/s: predicted peak "
+            f"{p.peak_force:.4g} N, overshoot {p.overshoot_percent:.3g} %, settling "
+            f"{p.settling_time:.3g} s, contact losses {p.contact_losses}"
+        )
+    if args.write:
+        data = result.scenario.model_dump(mode="json", exclude_none=True)
+        Path(args.write).write_text(tomli_w.dumps(data))
+        print(f"wrote {args.write}")
+    return 0
+
+
 _MARKER = ".cmffc-output"
 
 
@@ -221,6 +307,19 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     swp.add_argument("--force", action="store_true", help="write into a non-empty directory")
     swp.set_defaults(func=_cmd_sweep)
+
+    ana = sub.add_parser("analyse", help="the sampled contact loop: stability, damping, prediction")
+    ana.add_argument("scenario", help="scenario file, or a shipped case name")
+    ana.add_argument("--json", action="store_true", help="print JSON")
+    ana.add_argument("--delay", type=int, default=0, help="sensor delay [samples]")
+    ana.set_defaults(func=_cmd_analyse)
+
+    tun = sub.add_parser("tune", help="well-damped CMFFC gains and the fastest safe approach")
+    tun.add_argument("scenario", help="scenario file, or a shipped case name")
+    tun.add_argument("--max-peak", type=float, help="largest first peak [N] (default 1.2 Fd)")
+    tun.add_argument("--json", action="store_true", help="print JSON")
+    tun.add_argument("--write", help="write the tuned scenario to this TOML file")
+    tun.set_defaults(func=_cmd_tune)
 
     repro = sub.add_parser("reproduce", help="reproduce the paper's figures 4-9 and REPORT.md")
     repro.add_argument("--out", required=True, help="output directory")

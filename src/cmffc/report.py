@@ -144,6 +144,7 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
                 log(f"sensitivity: {name}")
                 study_rows[name] = {c: summarise(r, 1.0) for c, r in _run_all(change).items()}
         text = _report(summaries, claims(summaries), study_rows)
+        text += _tuned_section(summaries["cmffc-critical"], log)
         text += (
             "\nSamples where the critical damping was raised to its floor: "
             + ", ".join(f"{c} {n}" for c, n in floored.items())
@@ -151,6 +152,34 @@ def reproduce(out: Path, study: bool = True, log: Callable[[str], None] = print)
         )
         (tmp / "REPORT.md").write_text(text)
     return out / "REPORT.md"
+
+
+def _tuned_section(critical: Summary, log: Callable[[str], None]) -> str:
+    """Eq. (18) beside the tuner's design for the sampled loop, on the paper's case."""
+    from cmffc.scenario import build
+
+    log("tuned: cmffc-critical with damping_policy = tuned")
+    spec = paper.scenario("cmffc-critical").replace({"controller.damping_policy": "tuned"})
+    built = build(spec)
+    tuned = summarise(built.run(), 1.0)
+    holds = tuned.overshoot_percent <= 2 and tuned.contact_losses == 0 and (
+        tuned.settling_time < 1.0)  # fmt: skip
+
+    def row(name: str, x: Summary) -> str:
+        return (f"| {name} | {x.peak_force:.3f} | {x.overshoot_percent:.1f} | {x.contact_losses} "
+                f"| {x.settling_time:.2f} | {x.steady_state_error:+.4f} |")  # fmt: skip
+
+    return "\n".join([
+        "", "## Eq. (18) against the tuner (`damping_policy = \"tuned\"`)", "",
+        "The tuner (`cmffc tune`, `cmffc.tuning`) designs Bd, Kd, Kf for the sampled loop "
+        "that runs (Eqs. 5/6 at 10 ms, the servo at 1 kHz, the arm's effective mass), not for "
+        "Eq. (18)'s continuous model; same object, approach and servo.", "",
+        "| damping | peak [N] | overshoot [%] | contact losses | settling [s] | "
+        "steady-state error [N] |", "|---|---|---|---|---|---|",
+        row("Eq. (18), critical", critical), row("tuned", tuned), "",
+        "Fig. 8's claim by design (overshoot <= 2 %, no contact loss, settled in < 1 s): "
+        + ("**holds**" if holds else "**does not hold**") + ".", "",
+    ])  # fmt: skip
 
 
 def _write_summary_csv(path: Path, summaries: dict[str, Summary]) -> None:

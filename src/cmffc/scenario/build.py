@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +104,10 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
             limits, an object the approach never reaches in time or along a feasible path,
             a controller without the servo it needs.
     """
+    if scenario.controller.damping_policy == "tuned":
+        from cmffc.tuning import resolve_tuned
+
+        return replace(build(resolve_tuned(scenario, folder), folder), scenario=scenario)
     robot = _robot(scenario.robot, folder or Path.cwd())
     q0 = _start_pose(scenario.robot, robot)
     start = robot.pose(q0)
@@ -152,7 +156,8 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supe
 
 
 def _critical(scenario: Scenario, direction: np.ndarray) -> CriticalDamping | None:
-    c, obj = scenario.controller, scenario.object
+    c = scenario.controller
+    obj = c.object_model or scenario.object  # the controller's belief, not the truth
     if c.damping_policy != "critical":
         return None
     km, bm = np.zeros(6), np.zeros(6)

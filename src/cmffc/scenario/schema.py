@@ -28,6 +28,7 @@ from cmffc.exceptions import ConfigError
 __all__ = [
     "ApproachSpec",
     "ControllerSpec",
+    "ObjectModelSpec",
     "ObjectSpec",
     "RobotSpec",
     "SafetySpec",
@@ -96,6 +97,13 @@ class ApproachSpec(_Strict):
     ramp_time: Positive = _key("time to reach the speed from standstill", "s")
 
 
+class ObjectModelSpec(_Strict):
+    """What the controller believes of the object (for the critical and tuned damping)."""
+
+    stiffness: Positive = _key("the believed stiffness Km", "N/m")
+    damping: NonNegative = _key("the believed viscosity Bm", "N·s/m")
+
+
 class ControllerSpec(_Strict):
     """The force controller, its damping policy and the supervisor's thresholds.
 
@@ -106,9 +114,14 @@ class ControllerSpec(_Strict):
     type: Literal["cmffc", "cmffc-joint", "hcc"] = _key(
         "cmffc (Cartesian, Eq. 6), cmffc-joint (joint space, Eq. 7) or hcc (torque, Eq. 11)"
     )
-    damping_policy: Literal["constant", "critical"] = _key(
-        "constant Bd, or the pose-following critical damping of Eq. 18 (Eq. 15 for hcc)",
+    damping_policy: Literal["constant", "critical", "tuned"] = _key(
+        "constant Bd; the pose-following critical damping of Eq. 18 (Eq. 15 for hcc); or "
+        "tuned: the gains of cmffc tune for the sampled loop (cmffc only)",
         default="constant",
+    )
+    object_model: ObjectModelSpec | None = _key(
+        "the object the critical and tuned damping assume; default: the true [object]",
+        default=None,
     )
     desired_force: Positive = _key("desired contact force Fd, pressing on the object", "N")
     stiffness: PerAxis = _key("desired stiffness Kd: one value or six (x, y, z, rx, ry, rz)",

@@ -1,0 +1,295 @@
+r"""The tuner: the fastest well-damped CMFFC gains for an object, and an approach speed.
+
+:func:`design` searches the force axis's desired damping Bd, stiffness Kd and force gain Kf
+for the loop of :func:`cmffc.contact.loop_matrix` (the sampled loop that really runs, not
+the continuous model of Eq. 18) and keeps the design of largest bandwidth,
+:math:`-\ln\rho/\Delta t` with ρ the spectral radius, among those whose linear step
+response neither overshoots nor rings (:func:`well_damped`) and whose steady-state error
+from the servo's compliance is at most 1.5 % (:func:`static_error`). :func:`tune` adds the
+fastest approach speed whose predicted first peak (the reduced-order run of
+:func:`cmffc.contact.predict`) stays below ``max_peak``.
+
+Choices, stated: Kd is searched over the scenario's value × {1/4, 1/2, 1, 2, 4}, Kf over
+{1/2, 1, 2}, Bd over 1…10⁶ N·s/m (49 log-spaced values, then refined below the smallest
+that passes); the approach speed by bisection on a log scale between 0.5 mm/s and
+max(0.1 m/s, the scenario's speed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from cmffc.analysis import Summary
+from cmffc.contact import LoopModel, _model, damping_ratio, loop_system, predict
+from cmffc.exceptions import ConfigError
+from cmffc.scenario.build import Built, build
+from cmffc.scenario.schema import Scenario
+from cmffc.servo import servo_gains
+from cmffc.trajectory import Approach414
+
+__all__ = [
+    "MAX_STATIC_ERROR",
+    "Design",
+    "Tuning",
+    "design",
+    "resolve_tuned",
+    "static_error",
+    "tune",
+    "tuned_scenario",
+    "well_damped",
+]
+
+_KD_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0)
+_KF_VALUES = (0.5, 1.0, 2.0)
+_SLOWEST, _FASTEST = 0.0005, 0.1  # m/s
+#: Largest relative steady-state error a design may have (so ±2 % settling stays reachable).
+MAX_STATIC_ERROR = 0.015
+#: Largest overshoot (and fall-back) of the linear step response (relative to its end).
+OVERSHOOT = 0.005
+#: Samples of the step response exempt from the fall-back test: the backward differences
+#: of Eqs. (9)-(10) turn a step of the command into a one-sample kick of the servo.
+KICK_SAMPLES = 3
+
+
+def well_damped(model: LoopModel) -> tuple[float, bool]:
+    """The loop's spectral radius, and whether it is stable and well damped.
+
+    Well damped means "no overshoot, no oscillation" in the force. The linear step response
+    to the desired force (:func:`cmffc.contact.step_response`) must never exceed its final
+    value by more than 0.5 %, and after its first :data:`KICK_SAMPLES` samples must never
+    fall back by more than 0.5 % of it. The exempt first samples are the one-sample kick
+    that Eqs. (9)-(10) give every command step, and they are not an oscillation. This is
+    a discrete damping ratio of at least 1 where the poles shape the force. Fast poles of
+    the servo against the object, which the controller cannot change, may keep a ζ slightly
+    below 1 without a visible effect. Poles that certainly ring (negative real above 0.5 ρ,
+    complex with ζ < 0.5) are refused before the response is computed.
+    """
+    matrix, b = loop_system(model)
+    eigenvalues = np.linalg.eigvals(matrix)
+    radius = float(np.max(np.abs(eigenvalues)))
+    if not radius < 1.0:
+        return radius, False
+    for lam in eigenvalues:
+        ringing = lam.real < 0 and abs(lam.imag) < 1e-12 and abs(lam) > 0.5 * radius
+        if ringing or (abs(lam) > 0.05 * radius and damping_ratio(complex(lam)) < 0.5):
+            return radius, False
+    final = model.object_stiffness * float(np.linalg.solve(np.eye(len(b)) - matrix, b)[0])
+    return radius, _monotone(matrix, b, model, final, radius)
+
+
+def _monotone(matrix: np.ndarray, b: np.ndarray, model: LoopModel, final: float,
+              radius: float) -> bool:  # fmt: skip
+    if not final > 0:
+        return False
+    samples = int(min(3000, max(50, 8 * math.log(1e-3) / math.log(max(radius, 1e-12)))))
+    z, best, slack = np.zeros(len(b)), 0.0, OVERSHOOT * final
+    km, bm = model.object_stiffness, model.object_damping
+    for k in range(samples):
+        z = matrix @ z + b
+        force = km * z[0] + bm * z[1]
+        if force > final + slack:
+            return False
+        if k >= KICK_SAMPLES and force < best - slack:
+            return False
+        if k >= KICK_SAMPLES - 1:
+            best = max(best, force)
+    return True
+
+
+def static_error(model: LoopModel, stiffness: float, force_gain: float) -> float:
+    """Relative steady-state force error of the design: the servo's compliance 1/(m kp).
+
+    At rest Eq. (6) gives x_c − x_bal = Kf (F − Fd)/Kd and Eq. (8) leaves the tool
+    1/(m kp) per newton short of its command, so f/Fd = (1/Km + Kf/Kd)/(1/Km + Kf/Kd + c).
+    """
+    kp, _ = servo_gains(model.servo_bandwidth)
+    compliance = 1.0 / (model.mass * kp)
+    own = 1.0 / model.object_stiffness + force_gain / stiffness
+    return compliance / (own + compliance)
+
+
+@dataclass(frozen=True)
+class Design:
+    """Gains on the force axis and their loop (per controller sample).
+
+    Attributes:
+        damping: Bd [N·s/m].
+        stiffness: Kd [N/m].
+        force_gain: Kf.
+        spectral_radius: ρ of the force-mode loop.
+        bandwidth: −ln ρ / Δt [1/s] (the slowest mode's decay rate).
+    """
+
+    damping: float
+    stiffness: float
+    force_gain: float
+    spectral_radius: float
+    bandwidth: float
+
+
+def _evaluate(model: LoopModel) -> tuple[float, bool]:
+    return well_damped(model)
+
+
+def design(model: LoopModel) -> Design:
+    """The well-damped gains of largest bandwidth for ``model``'s object, servo and timing.
+
+    Raises:
+        ConfigError: no searched design is stable and well damped.
+    """
+    best: Design | None = None
+    for kd in (model.stiffness * s for s in _KD_SCALES):
+        for kf in _KF_VALUES:
+            if static_error(model, kd, kf) > MAX_STATIC_ERROR:
+                continue
+            grid = np.geomspace(1.0, 1e6, 49)
+            for bd in _refine(model, kd, kf, grid):
+                radius, ok = _evaluate(replace(model, damping=bd, stiffness=kd, force_gain=kf))
+                if not ok:
+                    continue
+                candidate = Design(float(bd), float(kd), float(kf), radius,
+                                   -math.log(radius) / model.dt)  # fmt: skip
+                if best is None or candidate.bandwidth > best.bandwidth * (1 + 1e-9):
+                    best = candidate
+    if best is None:
+        raise ConfigError("tune: no stable, well-damped design was found for this object, servo "
+                          "and sample time; sample faster (simulation.dt) or soften the "
+                          "contact")  # fmt: skip
+    return best
+
+
+def _refine(model: LoopModel, kd: float, kf: float, grid: np.ndarray) -> np.ndarray:
+    """The grid, plus a finer grid around the smallest well-damped Bd (the fastest)."""
+    oks = [(_evaluate(replace(model, damping=bd, stiffness=kd, force_gain=kf))[1], bd)
+           for bd in grid]  # fmt: skip
+    good = [bd for ok, bd in oks if ok]
+    if not good:
+        return np.array([])
+    low = min(good)
+    return np.concatenate((np.array(good), np.geomspace(low / 1.35, low, 9)))
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """A tuned scenario: the design, the approach speed and the predicted response."""
+
+    design: Design
+    approach_speed: float
+    predicted: Summary
+    scenario: Scenario
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON of ``cmffc tune --json``."""
+        d, p = self.design, self.predicted
+        return {
+            "damping": d.damping, "stiffness": d.stiffness, "force_gain": d.force_gain,
+            "approach_speed": self.approach_speed, "spectral_radius": d.spectral_radius,
+            "bandwidth": d.bandwidth,
+            "predicted": {"peak_force": p.peak_force, "overshoot_percent": p.overshoot_percent,
+                          "settling_time": p.settling_time, "contact_losses": p.contact_losses},
+        }  # fmt: skip
+
+
+def _per_axis(value: float | list[float], axis: int, new: float) -> list[float]:
+    values = list(value) if isinstance(value, list) else [float(value)] * 6
+    values[axis] = new
+    return values
+
+
+def tuned_scenario(spec: Scenario, gains: Design, speed: float | None = None) -> Scenario:
+    """``spec`` with the design on its force axis (constant damping) and, if given, a speed.
+
+    With a speed the run is made long enough for 3 s after contact.
+    """
+    c = spec.controller
+    axis = c.force_axes[0]
+    changes: dict[str, Any] = {
+        "controller.damping_policy": "constant",
+        "controller.damping": _per_axis(c.damping, axis, gains.damping),
+        "controller.stiffness": _per_axis(c.stiffness, axis, gains.stiffness),
+        "controller.force_gain": _per_axis(c.force_gain, axis, gains.force_gain),
+    }
+    if speed is not None:
+        changes["approach.speed"] = speed
+        contact = _contact_time(spec, speed)
+        changes["simulation.duration"] = max(spec.simulation.duration, round(contact + 3.0, 1))
+    return spec.replace(changes, "tune")
+
+
+def _contact_time(spec: Scenario, speed: float) -> float:
+    ramp = spec.approach.ramp_time
+    approach = Approach414(np.eye(4), [1.0, 0.0, 0.0], speed, ramp)
+    return approach.time_to_travel(spec.object.distance)
+
+
+def _peak(spec: Scenario, folder: Any, speed: float) -> Summary:
+    """The reduced-order run's metrics at ``speed``, for 1.5 s after contact."""
+    contact = _contact_time(spec, speed)
+    trial = spec.replace({"approach.speed": speed, "simulation.duration": contact + 1.5})
+    built = build(trial, folder)
+    _, mx, mobility = _model(built, 0)
+    from cmffc.analysis import summarise
+
+    return summarise(predict(built, mx, mobility), trial.controller.desired_force)
+
+
+def resolve_tuned(spec: Scenario, folder: Any = None) -> Scenario:
+    """The scenario of ``damping_policy = "tuned"`` as constant gains from :func:`design`.
+
+    The design uses ``controller.object_model`` when it is given (the object the user
+    believes in), else the true ``[object]``; the approach is not changed.
+
+    Raises:
+        ConfigError: the controller is not a Cartesian CMFFC, or no design exists.
+    """
+    if spec.controller.type != "cmffc":
+        raise ConfigError(f"controller.damping_policy = 'tuned' needs controller.type = 'cmffc', "
+                          f"not {spec.controller.type!r}")  # fmt: skip
+    believed = spec.controller.object_model
+    probe = spec.replace({"controller.damping_policy": "constant"})
+    built = build(probe, folder)
+    model, _, _ = _model(built, 0)
+    if believed is not None:
+        model = replace(model, object_stiffness=believed.stiffness,
+                        object_damping=believed.damping)  # fmt: skip
+    return tuned_scenario(probe, design(model))
+
+
+def tune(built: Built, max_peak: float | None = None, folder: Any = None) -> Tuning:
+    """Tune a built Cartesian CMFFC scenario: gains by :func:`design`, then the speed.
+
+    Args:
+        built: the scenario (its object is taken as known: the true one).
+        max_peak: largest predicted first peak [N]; default 1.2 × the desired force.
+        folder: where the scenario's relative paths resolve.
+
+    Raises:
+        ConfigError: no design, or no speed down to 0.5 mm/s keeps the peak below max_peak.
+    """
+    fd = built.scenario.controller.desired_force
+    limit = 1.2 * fd if max_peak is None else float(max_peak)
+    if not (math.isfinite(limit) and limit > fd):
+        raise ConfigError(f"--max-peak {max_peak!r} N; it must exceed the desired force {fd} N")
+    model, _, _ = _model(built, 0)
+    gains = design(model)
+    spec = tuned_scenario(built.scenario, gains)
+    if _peak(spec, folder, _SLOWEST).peak_force > limit:
+        raise ConfigError(f"tune: even at {_SLOWEST * 1e3:g} mm/s the predicted peak exceeds "
+                          f"--max-peak {limit:g} N")  # fmt: skip
+    low, high = _SLOWEST, max(_FASTEST, built.approach.speed)
+    best = _peak(spec, folder, low)
+    if _peak(spec, folder, high).peak_force <= limit:
+        low, best = high, _peak(spec, folder, high)
+    else:
+        for _ in range(14):  # bisection on a log scale: 2 % in speed
+            middle = math.sqrt(low * high)
+            summary = _peak(spec, folder, middle)
+            if summary.peak_force <= limit:
+                low, best = middle, summary
+            else:
+                high = middle
+    return Tuning(gains, low, best, tuned_scenario(built.scenario, gains, low))

@@ -1,0 +1,144 @@
+"""The sampled contact loop: its matrix, its verdicts against the simulator, the bound, the tuner."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cmffc import ConfigError, paper
+from cmffc.cli import main
+from cmffc.contact import LoopModel, analyse, loop_matrix, physical_peak_bound
+from cmffc.scenario import build, load
+from cmffc.tuning import static_error, tune
+
+MODEL = LoopModel(mass=10.0, cartesian_inertia=17.0, object_stiffness=1000.0,
+                  object_damping=0.0, stiffness=400.0, damping=200.0, force_gain=1.0,
+                  dt=0.01, servo_substeps=10, servo_bandwidth=300.0)  # fmt: skip
+
+
+def stiff(km: float, case: str = "cmffc-critical", **more):
+    return paper.scenario(case).replace({"object.stiffness": km, "object.damping": km / 100,
+                                         **more})  # fmt: skip
+
+
+def test_the_outer_pole_is_the_quasi_static_one_behind_a_fast_servo():
+    # Behind a fast, stiff servo the tool reaches each command within the sample, so the
+    # force read at k is K_eff X(k-1) and Eq. (5) gives X(k) = (phi - gamma Kf K_eff) X(k-1).
+    m = MODEL
+    kp = m.servo_bandwidth**2
+    k_eff = 1.0 / (1.0 / m.object_stiffness + 1.0 / (m.mass * kp))
+    phi = math.exp(-m.stiffness / m.damping * m.dt)
+    gamma = (1.0 - phi) / m.stiffness
+    expected = phi - gamma * m.force_gain * k_eff
+    eigenvalues = np.linalg.eigvals(loop_matrix(m))
+    nearest = eigenvalues[np.argmin(np.abs(eigenvalues - expected))]
+    assert nearest.real == pytest.approx(expected, rel=0.02)
+    assert abs(nearest.imag) < 1e-6
+
+
+def test_a_sensor_delay_gives_the_quasi_static_second_order_pole():
+    # one sample of delay: X(k) = phi X(k-1) - g X(k-2), g = gamma Kf K_eff, so the slow
+    # outer pole is the larger root of z^2 - phi z + g
+    m = replace(MODEL, delay=1)
+    kp = m.servo_bandwidth**2
+    k_eff = 1.0 / (1.0 / m.object_stiffness + 1.0 / (m.mass * kp))
+    phi = math.exp(-m.stiffness / m.damping * m.dt)
+    g = (1.0 - phi) / m.stiffness * m.force_gain * k_eff
+    slow = max(np.roots([1.0, -phi, g]).real)
+    matrix = loop_matrix(m)
+    assert matrix.shape == (6, 6)
+    eigenvalues = np.linalg.eigvals(matrix)
+    nearest = eigenvalues[np.argmin(np.abs(eigenvalues - slow))]
+    assert nearest.real == pytest.approx(slow, rel=0.02)
+
+
+@pytest.mark.parametrize("km", [1e3, 1e4, 1e5])
+def test_the_predicted_response_matches_the_simulation(km):
+    built = build(stiff(km))
+    a = analyse(built)
+    s = built.run().summary()
+    assert a.predicted.peak_force == pytest.approx(s.peak_force, rel=0.2)
+    assert a.predicted.contact_losses == s.contact_losses
+    assert a.stable
+
+
+def test_an_unstable_verdict_is_a_run_that_never_settles():
+    # Km = 1e6: Eq. (18) falls to its floor, the sampled loop's gain is far above one
+    built = build(stiff(1e6))
+    a = analyse(built)
+    assert not a.stable
+    assert a.spectral_radius > 10
+    r = built.run()
+    late = r.contact_force[r.t >= r.t[-1] - 1.0]
+    assert np.ptp(late) > 0.5 or np.any(late == 0.0)
+
+
+def test_the_physical_bound_has_its_soft_and_stiff_limits():
+    v, dt, m = 0.0184, 0.01, 9.0
+    soft = physical_peak_bound(v, dt, m, 100.0, 0.0)  # quarter period 0.47 s >> dt
+    assert soft == pytest.approx(100.0 * v * dt, rel=0.01)
+    hard = physical_peak_bound(v, dt, m, 1e8, 0.0)  # quarter period 0.47 ms << dt
+    assert hard == pytest.approx(v * math.sqrt(1e8 * m), rel=1e-3)
+    assert physical_peak_bound(v, dt, m, 1e3, 10.0) > physical_peak_bound(v, dt, m, 1e3, 0.0)
+
+
+def test_analyse_prints_exactly_the_json_keys(capsys):
+    assert main(["analyse", "cmffc-critical", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert set(data) == {"stable", "spectral_radius", "damping_ratio", "predicted"}
+    assert set(data["predicted"]) == {"peak_force", "overshoot_percent", "settling_time"}
+    assert data["stable"] is True
+
+
+def test_analyse_refuses_what_it_does_not_model():
+    with pytest.raises(ConfigError, match="type = 'cmffc'"):
+        analyse(build(paper.scenario("hcc-critical")))
+
+
+def test_tuned_damping_gives_the_paper_fig_8_claim_by_design():
+    r = build(paper.scenario("cmffc-critical").replace(
+        {"controller.damping_policy": "tuned"})).run()  # fmt: skip
+    s = r.summary()
+    assert s.overshoot_percent <= 2.0
+    assert s.contact_losses == 0
+    assert s.settling_time < 1.0
+
+
+def test_the_tuned_design_has_a_small_static_error():
+    spec = paper.scenario("cmffc-critical").replace({"controller.damping_policy": "tuned"})
+    built = build(spec)
+    assert built.scenario.controller.damping_policy == "tuned"
+    assert abs(built.run().summary().steady_state_error) <= 0.015
+
+
+def test_tune_keeps_the_simulated_peak_below_max_peak_and_writes_a_scenario(tmp_path, capsys):
+    out = tmp_path / "tuned.toml"
+    assert main(["tune", "cmffc-critical", "--max-peak", "1.3", "--write", str(out)]) == 0
+    assert "approach speed" in capsys.readouterr().out
+    spec, folder = load(out)
+    assert spec.controller.damping_policy == "constant"
+    s = build(spec, folder).run().summary()
+    assert s.peak_force <= 1.3
+    assert s.contact_losses == 0
+
+
+def test_tune_on_a_stiff_object_slows_the_approach():
+    built = build(stiff(1e4))
+    result = tune(built)
+    assert result.approach_speed < built.approach.speed
+    assert result.predicted.peak_force <= 1.2
+    model = analyse(built).model
+    assert static_error(model, result.design.stiffness, result.design.force_gain) <= 0.015
+
+
+def test_the_object_model_is_what_the_controller_believes():
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "critical",
+        "controller.object_model": {"stiffness": 1e4, "damping": 100.0}})  # fmt: skip
+    wrong = build(spec).run()
+    right = build(paper.scenario("cmffc-critical")).run()
+    assert wrong.damping[-1, 0] > 2 * right.damping[-1, 0]  # Eq. (18) with a 10x stiffer Km
