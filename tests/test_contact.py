@@ -1,4 +1,4 @@
-"""The sampled contact loop: its matrix, its verdicts against the simulator, the bound, the tuner."""
+"""The sampled contact loop: its matrix, its verdicts against the simulator, the tuner."""
 
 from __future__ import annotations
 
