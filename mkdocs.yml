@@ -35,6 +35,7 @@ nav:
   - The paper, equation by equation: paper.md
   - Scenario files: scenarios.md
   - Parameter studies: studies.md
+  - Contact on any object: contact.md
   - The robot model: robot.md
   - Safety: safety.md
   - KUKA RSI on a real robot: rsi.md
@@ -48,4 +49,5 @@ nav:
       - Scenarios: reference/scenario.md
       - Results and analysis: reference/results.md
       - Parameter studies: reference/sweep.md
+      - Contact analysis and tuning: reference/contact.md
       - RSI: reference/rsi.md

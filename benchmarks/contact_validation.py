@@ -1,0 +1,102 @@
+"""Does ``cmffc analyse`` tell the truth? Its verdicts against full simulations.
+
+Random parameter sets (seeded) of the paper's press with constant damping:
+Km log-uniform in [1e2, 1e6] N/m, Bm = Km × [1e-3, 1e-1] s (log-uniform), Bd in
+[10, 1e4] N·s/m and Kd in [50, 2000] N/m (log-uniform), Kf in [0.3, 3] (log-uniform),
+dt 4 or 10 ms (servo at 1 kHz), servo bandwidth uniform in [30, 80] rad/s. For each:
+the analysis (linear verdict, reduced-order prediction) and the full simulation. The
+simulation counts as stable when in its last second the force neither leaves the object
+nor swings by more than 5 % of Fd peak to peak.
+
+    python benchmarks/contact_validation.py [--sets 200] [--workers 2] [--seed 11]
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import time
+from typing import Any
+
+import numpy as np
+
+from cmffc import CmffcError, paper
+from cmffc.contact import analyse
+from cmffc.scenario import build
+
+
+def draw(rng: np.random.Generator) -> dict[str, Any]:
+    def log(low: float, high: float) -> float:
+        return float(low * (high / low) ** rng.random())
+
+    km = log(1e2, 1e6)
+    dt = float(rng.choice([0.004, 0.01]))
+    return {
+        "object.stiffness": km, "object.damping": km * log(1e-3, 1e-1),
+        "controller.damping_policy": "constant", "controller.damping": log(10.0, 1e4),
+        "controller.stiffness": log(50.0, 2000.0), "controller.force_gain": log(0.3, 3.0),
+        "simulation.dt": dt, "simulation.servo_substeps": round(dt / 0.001),
+        "servo.bandwidth": float(rng.uniform(30.0, 80.0)),
+    }  # fmt: skip
+
+
+def one(changes: dict[str, Any]) -> dict[str, Any]:
+    try:
+        built = build(paper.scenario("cmffc-critical").replace(changes))
+        a = analyse(built)
+        r = built.run()
+    except CmffcError as e:
+        return {**changes, "refused": " ".join(str(e).split())[:120]}
+    s = r.summary()
+    late = r.contact_force[r.t >= r.t[-1] - 1.0]
+    fd = r.desired_force
+    sim_stable = bool(np.all(late > 0.0) and np.ptp(late) <= 0.05 * fd)
+    return {**changes, "refused": "", "stable": a.stable, "sim_stable": sim_stable,
+            "rho": a.spectral_radius, "predicted_peak": a.predicted.peak_force,
+            "peak": s.peak_force}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sets", type=int, default=200)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=11)
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+    sets = [draw(rng) for _ in range(args.sets)]
+    t0 = time.perf_counter()
+    with cf.ProcessPoolExecutor(args.workers) as pool:
+        rows = list(pool.map(one, sets))
+    ran = [r for r in rows if not r["refused"]]
+    agree = [r for r in ran if r["stable"] == r["sim_stable"]]
+    table = {(a, b): sum(1 for r in ran if r["stable"] == a and r["sim_stable"] == b)
+             for a in (True, False) for b in (True, False)}  # fmt: skip
+    both = [r for r in ran if r["stable"] and r["sim_stable"]]
+    errors = np.array([abs(r["predicted_peak"] / r["peak"] - 1.0) for r in both])
+    print(
+        f"{args.sets} random sets (seed {args.seed}), {time.perf_counter() - t0:.0f} s; "
+        f"{len(rows) - len(ran)} refused before the run by the numerical checks"
+    )
+    print(
+        f"stable verdict agrees with the simulation in {len(agree)} of {len(ran)} "
+        f"({100 * len(agree) / max(1, len(ran)):.1f} %)"
+    )
+    print("                      simulation stable   simulation not stable")
+    print(f"  analysis stable     {table[True, True]:17d}   {table[True, False]:21d}")
+    print(f"  analysis unstable   {table[False, True]:17d}   {table[False, False]:21d}")
+    if errors.size:
+        within = np.mean(errors <= 0.2) * 100
+        print(f"peaks where both stable ({errors.size}): predicted within 20 % of simulated in "
+              f"{within:.1f} %; median error {np.median(errors) * 100:.2f} %, max "
+              f"{errors.max() * 100:.1f} %")  # fmt: skip
+    for r in [r for r in ran if r["stable"] != r["sim_stable"]][:10]:
+        print(
+            f"  disagrees: Km {r['object.stiffness']:.3g} Bm {r['object.damping']:.3g} Bd "
+            f"{r['controller.damping']:.3g} Kd {r['controller.stiffness']:.3g} Kf "
+            f"{r['controller.force_gain']:.2g} dt {r['simulation.dt']} w "
+            f"{r['servo.bandwidth']:.0f}: rho {r['rho']:.3f}, sim stable {r['sim_stable']}"
+        )
+
+
+if __name__ == "__main__":
+    main()
