@@ -9,6 +9,11 @@ simulation counts as stable when in its last second the force neither leaves the
 nor swings by more than 5 % of Fd peak to peak.
 
     python benchmarks/contact_validation.py [--sets 200] [--workers 2] [--seed 11]
+    python benchmarks/contact_validation.py --sets 0 --maps DIR   # the stability maps
+
+The maps draw the force-mode loop's spectral radius over (Bd, Km) (Kf = 1, Kd = 400) and
+over (Kf, Bd) (Km = 1e4), the line ρ = 1, and the verdicts of full simulations on a
+coarse grid over them.
 """
 
 from __future__ import annotations
@@ -16,13 +21,17 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import time
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cmffc import CmffcError, paper
-from cmffc.contact import analyse
+from cmffc.contact import _model, analyse, loop_matrix
+from cmffc.plotting import plot_stability_map, save_figure
 from cmffc.scenario import build
+from cmffc.stability import spectral_radius
 
 
 def draw(rng: np.random.Generator) -> dict[str, Any]:
@@ -56,12 +65,59 @@ def one(changes: dict[str, Any]) -> dict[str, Any]:
             "peak": s.peak_force}  # fmt: skip
 
 
+def settles(changes: dict[str, Any]) -> bool:
+    try:
+        r = build(paper.scenario("cmffc-critical").replace(changes)).run()
+    except CmffcError:
+        return False
+    late = r.contact_force[r.t >= r.t[-1] - 1.0]
+    return bool(np.all(late > 0.0) and np.ptp(late) <= 0.05 * r.desired_force)
+
+
+def maps(folder: Path, workers: int) -> None:
+    """The two stability maps, each with 6 x 6 simulated verdicts."""
+    folder.mkdir(parents=True, exist_ok=True)
+    base, _, _ = _model(build(paper.scenario("cmffc-critical")), 0)
+    constant = {"controller.damping_policy": "constant"}
+    specs = [
+        ("Bd [N s/m]", "Km [N/m]", np.geomspace(1.0, 1e5, 70), np.geomspace(1e2, 1e6, 70),
+         lambda bd, km: replace(base, damping=bd, object_stiffness=km, object_damping=km / 100),
+         lambda bd, km: {**constant, "controller.damping": bd, "object.stiffness": km,
+                         "object.damping": km / 100}, "stability_bd_km.png",
+         "spectral radius over (Bd, Km): Bm = Km/100 s, Kf = 1, Kd = 400, 10 ms"),
+        ("Kf", "Bd [N s/m]", np.geomspace(0.1, 10.0, 70), np.geomspace(1.0, 1e5, 70),
+         lambda kf, bd: replace(base, damping=bd, force_gain=kf, object_stiffness=1e4,
+                                object_damping=100.0),
+         lambda kf, bd: {**constant, "controller.damping": bd, "controller.force_gain": kf,
+                         "object.stiffness": 1e4, "object.damping": 100.0},
+         "stability_kf_bd.png",
+         "spectral radius over (Kf, Bd): Km = 1e4, Bm = 100, Kd = 400, 10 ms"),
+    ]  # fmt: skip
+    with cf.ProcessPoolExecutor(workers) as pool:
+        for xlabel, ylabel, xs, ys, model, changes, name, title in specs:
+            radius = np.array([[spectral_radius(loop_matrix(model(a, b))) for a in xs]
+                               for b in ys])  # fmt: skip
+            coarse = [(a, b) for b in ys[5::12] for a in xs[5::12]]
+            verdicts = list(pool.map(settles, [changes(a, b) for a, b in coarse]))
+            points = [(a, b, v) for (a, b), v in zip(coarse, verdicts, strict=True)]
+            agree = sum(v == bool(spectral_radius(loop_matrix(model(a, b))) < 1.0)
+                        for a, b, v in points)  # fmt: skip
+            path = save_figure(plot_stability_map(xs, ys, radius, (xlabel, ylabel), points,
+                                                  title), folder / name)  # fmt: skip
+            print(f"wrote {path}: {agree} of {len(points)} simulated verdicts agree")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sets", type=int, default=200)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--maps", help="also draw the stability maps into this folder")
     args = parser.parse_args()
+    if args.maps:
+        maps(Path(args.maps), args.workers)
+    if args.sets == 0:
+        return
     rng = np.random.default_rng(args.seed)
     sets = [draw(rng) for _ in range(args.sets)]
     t0 = time.perf_counter()

@@ -23,6 +23,7 @@ __all__ = [
     "plot_damping",
     "plot_force",
     "plot_result",
+    "plot_stability_map",
     "plot_sweep",
     "save_figure",
 ]
@@ -209,6 +210,41 @@ def plot_sweep(frame: Any, metric: str, keys: Sequence[str]) -> Any:
     ax.set_title(f"{metric} over {', '.join(varied)} ({len(ok)} of {len(frame)} runs ok)")
     if len(varied) == 1 or not ax.images:
         ax.grid(alpha=0.3)
+    return fig
+
+
+def plot_stability_map(x: np.ndarray, y: np.ndarray, radius: np.ndarray, labels: tuple[str, str],
+                       verdicts: Sequence[tuple[float, float, bool]] = (),
+                       title: str = "") -> Any:  # fmt: skip
+    """The loop's spectral radius over two parameters, with ρ = 1 and simulated verdicts.
+
+    Args:
+        x: values of the first parameter (log-spaced), (nx,).
+        y: values of the second parameter (log-spaced), (ny,).
+        radius: spectral radius per (y, x), (ny, nx).
+        labels: axis labels.
+        verdicts: (x, y, stable in simulation) points drawn over the map.
+        title: the figure's title.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    shown = np.clip(np.log10(np.maximum(radius, 1e-3)), -1.0, 1.0)
+    image = ax.pcolormesh(x, y, shown, shading="auto", cmap="RdYlGn_r", vmin=-1.0, vmax=1.0)
+    ax.contour(x, y, radius, levels=[1.0], colors="k", linewidths=1.5)
+    fig.colorbar(image, ax=ax, label="log10 spectral radius (0: stability limit)")
+    for marker, stable, name in (("o", True, "simulation settled by its end"),
+                                 ("x", False, "simulation not settled")):  # fmt: skip
+        points = [(a, b) for a, b, ok in verdicts if ok == stable]
+        if points:
+            px, py = zip(*points, strict=True)
+            ax.scatter(px, py, marker=marker, c="k", s=30, label=name)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    if verdicts:
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(title, fontsize=9)
     return fig
 
 
