@@ -84,12 +84,18 @@ class CommandDifferences:
         position: np.ndarray,
         rotation: np.ndarray | None = None,
         velocity: np.ndarray | None = None,
+        copy: bool = True,
     ) -> None:
-        """Continue from this command (and its velocity; zero if not given) as sample k-1."""
-        self.position = position.copy()
-        self.rotation = None if rotation is None else rotation.copy()
+        """Continue from this command (and its velocity; zero if not given) as sample k-1.
+
+        ``copy=False`` keeps the arrays themselves, for a caller that never changes them
+        afterwards (the safety guard passing a command through: a hot path).
+        """
+        keep = np.copy if copy else np.asarray
+        self.position = keep(position)
+        self.rotation = None if rotation is None else keep(rotation)
         size = position.size if rotation is None else 6
-        self.velocity = np.zeros(size) if velocity is None else velocity.copy()
+        self.velocity = np.zeros(size) if velocity is None else keep(velocity)
 
     def __call__(
         self, position: np.ndarray, rotation: np.ndarray | None = None

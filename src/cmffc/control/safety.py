@@ -184,7 +184,8 @@ class Guard:
         angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
         if length <= lim.max_step and angle <= lim.max_rotation_step:
             self._last = ref
-            self._differences.rebase(ref.position, ref.rotation, ref.velocity)
+            # the inner controller makes new arrays every sample: no copy needed
+            self._differences.rebase(ref.position, ref.rotation, ref.velocity, copy=False)
             return command
         last = self._last
         step = ref.position - last.position

@@ -151,6 +151,9 @@ def reading(sample: Sample, who: str) -> np.ndarray:
     :class:`cmffc.control.safety.Guard` to ride through sensor faults instead.
     """
     wrench = sample.wrench
+    # the hot path: a sum of plain floats is finite only if every element is
+    if wrench is not None and wrench.shape == (6,) and math.isfinite(sum(wrench.tolist())):
+        return wrench
     problem = wrench_problem(wrench)
     if problem or wrench is None:
         raise SensorFault(
