@@ -263,6 +263,10 @@ def _axis(value: float | list[float], axis: int) -> float:
 def _model(built: Built, delay: int) -> tuple[LoopModel, np.ndarray, np.ndarray]:
     spec = built.scenario
     c, sim = spec.controller, spec.simulation
+    if c.damping_policy == "adaptive":
+        raise ConfigError("analyse: damping_policy = 'adaptive' changes its gains with its "
+                          "estimate; analyse the design it would reach instead "
+                          "(damping_policy = 'tuned' with [controller.object_model])")  # fmt: skip
     if c.type != "cmffc" or spec.servo is None:
         raise ConfigError(f"analyse: controller.type = {c.type!r}; the analysis covers the "
                           "Cartesian CMFFC (type = 'cmffc') with its servo")  # fmt: skip

@@ -49,6 +49,9 @@ class SimulationResult:
         command_acceleration: its acceleration, Eq. (10) [m/s²; rad/s²], (samples, 6).
         desired_position: the supervisor's desired tool point x_d [m], (samples, 3).
         desired_force_trace: the desired contact force in use per sample [N].
+        object_stiffness_estimate: an adaptive policy's estimate of Km per sample [N/m]
+            (NaN without one, or before its first update).
+        object_damping_estimate: its estimate of Bm per sample [N·s/m].
         position: actual tool point [m], (samples, 3).
         q: joint angles [rad], (samples, n).
         status: what a safety guard did per sample (empty when nothing).
@@ -68,6 +71,8 @@ class SimulationResult:
     command_acceleration: np.ndarray
     desired_position: np.ndarray
     desired_force_trace: np.ndarray
+    object_stiffness_estimate: np.ndarray
+    object_damping_estimate: np.ndarray
     position: np.ndarray
     q: np.ndarray
     status: np.ndarray
@@ -85,7 +90,8 @@ class SimulationResult:
             name=name, t=nan(), contact_force=nan(), normal=np.asarray(normal, dtype=float),
             damping=nan(6), selection=nan(6), mode=np.full(samples, "", dtype="<U10"),
             command_position=nan(3), command_velocity=nan(6), command_acceleration=nan(6),
-            desired_position=nan(3), desired_force_trace=nan(), position=nan(3), q=nan(n),
+            desired_position=nan(3), desired_force_trace=nan(), object_stiffness_estimate=nan(),
+            object_damping_estimate=nan(), position=nan(3), q=nan(n),
             status=np.full(samples, "", dtype="<U12"),
         )  # fmt: skip
 
@@ -104,6 +110,8 @@ class SimulationResult:
             self.command_acceleration[k] = ref.acceleration
         self.desired_position[k] = command.desired_position
         self.desired_force_trace[k] = command.desired_force
+        self.object_stiffness_estimate[k] = command.object_stiffness_estimate
+        self.object_damping_estimate[k] = command.object_damping_estimate
         self.position[k] = pose[:3, 3]
         self.q[k] = sample.q
         self.status[k] = command.status

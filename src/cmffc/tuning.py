@@ -17,6 +17,7 @@ max(0.1 m/s, the scenario's speed).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -25,17 +26,22 @@ import numpy as np
 
 from cmffc.analysis import Summary
 from cmffc.contact import LoopModel, _model, damping_ratio, loop_system, predict
+from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.exceptions import ConfigError
 from cmffc.scenario.build import Built, build
 from cmffc.scenario.schema import Scenario
 from cmffc.servo import servo_gains
+from cmffc.stability import effective_mass
 from cmffc.trajectory import Approach414
 
 __all__ = [
+    "ADAPTIVE_PRIOR",
     "MAX_STATIC_ERROR",
     "Design",
     "Tuning",
+    "adaptive_policy",
     "design",
+    "fastest_damping",
     "resolve_tuned",
     "static_error",
     "tune",
@@ -257,6 +263,70 @@ def resolve_tuned(spec: Scenario, folder: Any = None) -> Scenario:
         model = replace(model, object_stiffness=believed.stiffness,
                         object_damping=believed.damping)  # fmt: skip
     return tuned_scenario(probe, design(model))
+
+
+#: The adaptive policy's prior belief when no [controller.object_model] is given: stiff, so
+#: that its damping is safe (if slow) on any softer object.
+ADAPTIVE_PRIOR = (1e5, 1e3)
+_ADAPTIVE_GRID = np.geomspace(1e2, 1e7, 16)
+
+
+@functools.lru_cache(maxsize=256)
+def fastest_damping(model: LoopModel) -> float:
+    """The smallest well-damped Bd for ``model``'s Kd and Kf (the fastest such loop) [N·s/m].
+
+    The well-damped Bd of a loop are those above a boundary (see the stability maps); it
+    is found on a log grid of 1…10⁶ N·s/m, then by bisection to 2 %.
+
+    Raises:
+        ConfigError: no Bd in the range is well damped.
+    """
+    grid = np.geomspace(1.0, 1e6, 31)
+    good = [bd for bd in grid if well_damped(replace(model, damping=float(bd)))[1]]
+    if not good:
+        raise ConfigError(f"no well-damped Bd for Km = {model.object_stiffness:g} N/m with Kd = "
+                          f"{model.stiffness:g} N/m, Kf = {model.force_gain:g}")  # fmt: skip
+    high = float(good[0])
+    low = high / (grid[1] / grid[0])
+    while high / low > 1.02:
+        middle = math.sqrt(low * high)
+        if well_damped(replace(model, damping=middle))[1]:
+            high = middle
+        else:
+            low = middle
+    return high
+
+
+def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> AdaptiveDamping:
+    """The ``adaptive`` policy of ``spec``: a design table over Km, and the prior's design.
+
+    The table never uses ``[object]``: the arm's effective mass is taken at the start pose
+    along the approach direction, the object's viscosity as the prior's ratio Bm/Km times
+    its stiffness, Kd and Kf as the scenario gives them on the force axis.
+    """
+    c, sim = spec.controller, spec.simulation
+    if spec.servo is None:
+        raise ConfigError("controller.damping_policy = 'adaptive' needs a [servo]")
+    axis = c.force_axes[0]
+    prior = c.object_model
+    km0, bm0 = (prior.stiffness, prior.damping) if prior is not None else ADAPTIVE_PRIOR
+    state = robot.state(robot_q0(spec, robot), np.zeros(robot.n))
+    normal = -approach.direction
+    mass = effective_mass(state.jacobian, state.inertia, normal)
+    kd, kf = (float(v[axis] if isinstance(v, list) else v) for v in (c.stiffness, c.force_gain))
+    base = LoopModel(mass, float(state.cartesian_inertia_diagonal[axis]), km0, bm0, kd, 1.0, kf,
+                     sim.dt, sim.servo_substeps, spec.servo.bandwidth)  # fmt: skip
+    ratio = bm0 / km0
+    table = np.array([fastest_damping(replace(base, object_stiffness=float(k),
+                                              object_damping=float(k) * ratio))
+                      for k in _ADAPTIVE_GRID])  # fmt: skip
+    return AdaptiveDamping(axis, normal, _ADAPTIVE_GRID, table, fastest_damping(base))
+
+
+def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:
+    """The scenario's start pose [rad]."""
+    q0: np.ndarray = np.radians(np.asarray(spec.robot.q0_deg, dtype=float))[: robot.n]
+    return q0
 
 
 def tune(built: Built, max_peak: float | None = None, folder: Any = None) -> Tuning:

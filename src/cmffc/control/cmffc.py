@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.control.damping import CriticalDamping, model_gains
 from cmffc.control.supervisor import APPROACH, Phase, Supervisor
 from cmffc.control.types import Command, Diagnostics, Output, Sample, reading
@@ -76,7 +77,7 @@ class _CmffcBase:
         damping: npt.ArrayLike,
         force_gain: npt.ArrayLike,
         dt: float,
-        critical: CriticalDamping | None = None,
+        critical: CriticalDamping | AdaptiveDamping | None = None,
         inertia: Callable[[Sample], np.ndarray] | None = None,
     ) -> None:
         if not (np.isfinite(dt) and dt > 0):
@@ -101,6 +102,15 @@ class _CmffcBase:
         cartesian: CartesianReference | None = None,
         joint: JointReference | None = None,
     ) -> Command:
+        policy = self.critical
+        if isinstance(policy, AdaptiveDamping):
+            e = policy.estimator
+            return Command(
+                mode=phase.mode, damping=damping, selection=phase.selection,
+                desired_position=phase.desired.position, cartesian=cartesian, joint=joint,
+                desired_force=self.supervisor.desired_force,
+                object_stiffness_estimate=e.stiffness, object_damping_estimate=e.damping,
+            )  # fmt: skip
         return Command(
             mode=phase.mode,
             damping=damping,
@@ -112,15 +122,19 @@ class _CmffcBase:
         )
 
     def _damping(self, phase: Phase, sample: Sample) -> np.ndarray:
-        if self.critical is None or phase.mode == APPROACH:
+        policy = self.critical
+        if isinstance(policy, AdaptiveDamping) and sample.wrench is not None:
+            state = self.robot.state(sample.q, sample.qd)
+            policy.observe(state.pose[:3, 3], state.velocity[:3], sample.wrench)
+        if policy is None or phase.mode == APPROACH:
             return self.damping
-        if self.inertia is None:
+        if isinstance(policy, AdaptiveDamping):
+            mx = self.damping  # not used: the design already holds the arm's mass
+        elif self.inertia is None:
             mx = self.robot.state(sample.q, sample.qd).cartesian_inertia_diagonal
         else:
             mx = self.inertia(sample)
-        return self.critical.apply(
-            self.damping, mx, self.stiffness, self.force_gain, phase.selection
-        )
+        return policy.apply(self.damping, mx, self.stiffness, self.force_gain, phase.selection)
 
     def _model_input(self, phase: Phase, wrench: np.ndarray) -> np.ndarray:
         s = phase.selection
@@ -158,6 +172,8 @@ class CartesianCmffc(_CmffcBase):
         self.supervisor.reset()
         if self.critical is not None:
             self.critical.floored = 0
+            if isinstance(self.critical, AdaptiveDamping):
+                self.critical.reset()
         ref = self.supervisor.approach(sample.t)
         self._differences = CommandDifferences(self.dt, ref.position, ref.rotation)
         self._offset = np.zeros(6)  # X(k-1) = x(k-1) - x_d(k-1), rotation as a vector
@@ -219,6 +235,8 @@ class JointCmffc(_CmffcBase):
         self.supervisor.reset()
         if self.critical is not None:
             self.critical.floored = 0
+            if isinstance(self.critical, AdaptiveDamping):
+                self.critical.reset()
         self._theta_d = sample.q.copy()
         self._differences = CommandDifferences(self.dt, sample.q)
 

@@ -70,6 +70,8 @@ class Command(NamedTuple):
         status: ``""`` for a normal command, else what a safety guard did (see
             :mod:`cmffc.control.safety`).
         desired_force: the desired contact-force magnitude in use [N] (NaN if none).
+        object_stiffness_estimate: an adaptive policy's estimate of Km [N/m] (NaN if none).
+        object_damping_estimate: its estimate of Bm [N·s/m] (NaN if none).
     """
 
     mode: Mode
@@ -81,6 +83,8 @@ class Command(NamedTuple):
     torque: np.ndarray | None = None
     status: Status = ""
     desired_force: float = math.nan
+    object_stiffness_estimate: float = math.nan
+    object_damping_estimate: float = math.nan
 
 
 @dataclass(frozen=True)

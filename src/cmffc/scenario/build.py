@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supervisor
+from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
 from cmffc.environment import Plane
@@ -158,6 +159,9 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supe
 def _critical(scenario: Scenario, direction: np.ndarray) -> CriticalDamping | None:
     c = scenario.controller
     obj = c.object_model or scenario.object  # the controller's belief, not the truth
+    if c.damping_policy == "adaptive" and c.type != "cmffc":
+        raise ConfigError("controller.damping_policy = 'adaptive' needs controller.type = "
+                          f"'cmffc', not {c.type!r}")  # fmt: skip
     if c.damping_policy != "critical":
         return None
     km, bm = np.zeros(6), np.zeros(6)
@@ -180,8 +184,15 @@ def cartesian_controller(
     """
     c = scenario.controller
     direction = -plane.normal
+    policy: CriticalDamping | AdaptiveDamping | None
+    if c.damping_policy == "adaptive":
+        from cmffc.tuning import adaptive_policy
+
+        policy = adaptive_policy(scenario, robot, approach)
+    else:
+        policy = _critical(scenario, direction)
     cmffc = CartesianCmffc(robot, _supervisor(scenario, approach, plane),
-                           dt=scenario.simulation.dt, critical=_critical(scenario, direction),
+                           dt=scenario.simulation.dt, critical=policy,
                            inertia=inertia, stiffness=c.stiffness, damping=c.damping,
                            force_gain=c.force_gain)  # fmt: skip
     return _guard(scenario, cmffc)

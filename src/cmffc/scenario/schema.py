@@ -114,13 +114,16 @@ class ControllerSpec(_Strict):
     type: Literal["cmffc", "cmffc-joint", "hcc"] = _key(
         "cmffc (Cartesian, Eq. 6), cmffc-joint (joint space, Eq. 7) or hcc (torque, Eq. 11)"
     )
-    damping_policy: Literal["constant", "critical", "tuned"] = _key(
-        "constant Bd; the pose-following critical damping of Eq. 18 (Eq. 15 for hcc); or "
-        "tuned: the gains of cmffc tune for the sampled loop (cmffc only)",
+    damping_policy: Literal["constant", "critical", "tuned", "adaptive"] = _key(
+        "constant Bd; the pose-following critical damping of Eq. 18 (Eq. 15 for hcc); "
+        "tuned: the gains of cmffc tune for the sampled loop; adaptive: Bd re-tuned from "
+        "an online estimate of the object, never reading [object] (tuned and adaptive: "
+        "cmffc only)",
         default="constant",
     )
     object_model: ObjectModelSpec | None = _key(
-        "the object the critical and tuned damping assume; default: the true [object]",
+        "the object the critical and tuned damping assume (default: the true [object]); "
+        "adaptive's prior (default Km 1e5 N/m, Bm 1e3 N·s/m)",
         default=None,
     )
     desired_force: Positive = _key("desired contact force Fd, pressing on the object", "N")
