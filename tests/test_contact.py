@@ -142,3 +142,32 @@ def test_the_object_model_is_what_the_controller_believes():
     wrong = build(spec).run()
     right = build(paper.scenario("cmffc-critical")).run()
     assert wrong.damping[-1, 0] > 2 * right.damping[-1, 0]  # Eq. (18) with a 10x stiffer Km
+
+
+def test_the_contact_benchmark_writes_its_table_report_and_figures(tmp_path):
+    from cmffc import contact_benchmark
+
+    frame = contact_benchmark.run(tmp_path, quick=True, workers=2)
+    assert set(frame["row"]) == set(contact_benchmark.ROWS)
+    assert len(frame) == 2 * len(contact_benchmark.ROWS)
+    for name in ("contact.parquet", "CONTACT.md", "contact_peak.png", "contact_settling.png"):
+        assert (tmp_path / name).exists()
+    soft = frame[(frame["km"] == 1e3) & (frame["row"] == "tuned")].iloc[0]
+    assert soft["contact_losses"] == 0
+    assert soft["overshoot_percent"] <= 2.0
+    best = frame[(frame["km"] == 1e3) & (frame["row"] == "best-constant")].iloc[0]
+    assert best["best_damping"] in contact_benchmark.BD_GRID
+    assert "acceptance point" in (tmp_path / "CONTACT.md").read_text()
+
+
+def test_the_admittance_baseline_regulates_the_force_on_a_soft_object():
+    from cmffc.control.admittance import Admittance
+    from cmffc.simulate import simulate
+
+    built = build(paper.scenario("cmffc-critical"))
+    controller = Admittance(built.robot, built.controller.supervisor, built.settings.dt)
+    r = simulate(built.robot, built.plane, controller, built.q0, servo=built.servo,
+                 settings=built.settings)  # fmt: skip
+    assert r.contact_force[-1] == pytest.approx(1.0, abs=0.01)  # K = 0: no servo offset
+    with pytest.raises(ConfigError, match="mass"):
+        Admittance(built.robot, built.controller.supervisor, 0.01, mass=0.0)

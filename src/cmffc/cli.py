@@ -261,6 +261,17 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from cmffc import contact_benchmark
+
+    out = Path(args.out)
+    _check_out(out, args.force)
+    frame = contact_benchmark.run(out, quick=args.quick, workers=args.workers)
+    print(f"{len(frame)} rows; wrote {out / 'contact.parquet'}, {out / 'CONTACT.md'} and figures")
+    print(contact_benchmark.report(frame).split("\n\n")[2])
+    return 0
+
+
 _MARKER = ".cmffc-output"
 
 
@@ -320,6 +331,14 @@ def _build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--json", action="store_true", help="print JSON")
     tun.add_argument("--write", help="write the tuned scenario to this TOML file")
     tun.set_defaults(func=_cmd_tune)
+
+    bench = sub.add_parser("benchmark", help="benchmarks: 'contact' runs every damping policy")
+    bench.add_argument("which", choices=["contact"], help="the benchmark")
+    bench.add_argument("--out", required=True, help="output directory")
+    bench.add_argument("--quick", action="store_true", help="4 cells instead of 60")
+    bench.add_argument("--workers", type=int, help="worker processes (default: the cores)")
+    bench.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    bench.set_defaults(func=_cmd_benchmark)
 
     repro = sub.add_parser("reproduce", help="reproduce the paper's figures 4-9 and REPORT.md")
     repro.add_argument("--out", required=True, help="output directory")

@@ -27,7 +27,7 @@ a reduced-order simulation instead: the scenario's own supervisor, CMFFC control
 guard, driving a point at the tool with the arm's translational mobility
 :math:`(J M^{-1} J^T)_{lin}` frozen at the contact pose, under the same servo law and rate.
 
-:func:`physical_peak_bound` is what no controller sampled at Δt can beat; see its doc.
+:func:`physical_peak_bound` is the first-impact force in the worst sampling phase; see its doc.
 """
 
 from __future__ import annotations
@@ -173,22 +173,26 @@ def damping_ratio(eigenvalue: complex) -> float:
 
 def physical_peak_bound(speed: float, dt: float, mass: float, stiffness: float,
                         damping: float) -> float:  # fmt: skip
-    r"""The first-impact force [N] that no controller sampled at Δt can avoid.
+    r"""The first-impact force [N] a controller sampled at Δt meets in the worst phase.
 
     A sampled controller learns of the contact at the first sample after it, and the
-    command it then computes acts from that sample on: in the worst phase the tool meets
-    the object a whole Δt before anything can change. Until then the tool keeps the
-    approach speed ``v`` at best (a servo that tracks the approach pushes on), and at most
-    it is the free mass m meeting the spring–damper (no servo force at all). So the force
-    at Δt after contact is at least that of the free impact at that time:
+    command it then computes acts from that sample on. In the worst phase the tool meets
+    the object just after a sample, and nothing can change for a whole Δt. Until then the
+    tool keeps about the approach speed ``v`` (a servo that tracks the approach pushes on),
+    or moves as the free mass m meeting the spring–damper. So the force the object reaches
+    within Δt of contact is that of the free impact,
 
-    .. math:: f(t) = m\,\ddot\delta + \dots,\quad m\ddot\delta + B_m\dot\delta + K_m\delta
-              = 0,\ \delta(0) = 0,\ \dot\delta(0) = v,
+    .. math:: m\ddot\delta + B_m\dot\delta + K_m\delta = 0,\quad \delta(0) = 0,\
+              \dot\delta(0) = v,
 
-    taken at its largest over [0, Δt] (the free impact's peak, if it comes sooner). A
-    soft object gives about :math:`K_m v\Delta t + B_m v`; a stiff one the free impact's
-    peak, about :math:`v\sqrt{K_m m}` for a light damper. It is a bound on the *first*
-    peak only, for the worst contact phase and a controller that reacts at once.
+    taken at its largest over [0, Δt]. A soft object gives about :math:`K_m v\Delta t + B_m v`,
+    a stiff one about :math:`v\sqrt{K_m m}` for a light damper.
+
+    It is a reference for the worst sampling phase, not a strict lower bound. A luckier
+    phase, or a servo that brakes the tool harder than the object does, can come in under
+    it: the contact benchmark's admittance row does at Km = 1e5 N/m, 10 ms, 18.4 mm/s
+    (16.9 N against 18.4 N). Only a slower approach or faster sampling lower it for every
+    phase.
 
     Args:
         speed: approach speed v [m/s] at contact.
