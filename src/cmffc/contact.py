@@ -190,9 +190,10 @@ def physical_peak_bound(speed: float, dt: float, mass: float, stiffness: float,
 
     It is a reference for the worst sampling phase, not a strict lower bound. A luckier
     phase, or a servo that brakes the tool harder than the object does, can come in under
-    it: the contact benchmark's admittance row does at Km = 1e5 N/m, 10 ms, 18.4 mm/s
-    (16.9 N against 18.4 N). Only a slower approach or faster sampling lower it for every
-    phase.
+    it. The peaks seen at the controller's samples can too, since a stiff impact passes
+    between two samples: the contact benchmark's admittance row reads 16.9 N against
+    18.4 N at Km = 1e5 N/m, 10 ms and 18.4 mm/s. Only a slower approach or faster sampling
+    lower it for every phase.
 
     Args:
         speed: approach speed v [m/s] at contact.
