@@ -245,3 +245,23 @@ def test_the_json_schema_has_every_key_with_its_unit():
     assert obj["stiffness"]["unit"] == "N/m"
     assert obj["stiffness"]["exclusiveMinimum"] == 0
     assert "description" in obj["damping"]
+
+
+def test_force_axes_that_miss_the_object_normal_are_refused_with_the_fix():
+    from cmffc import paper
+    from cmffc.scenario import build
+
+    tilted = paper.scenario("cmffc-critical").replace(
+        {"object.direction": [1.0, 0.0, -1.0], "controller.force_axes": [2]}
+    )
+    with pytest.raises(ConfigError, match=r"45\.0 deg off the force axes \[2\]") as info:
+        build(tilted)
+    assert "force_axes = [0, 2]" in str(info.value)
+
+
+def test_simulate_takes_a_shipped_case_name(tmp_path, capsys):
+    from cmffc.cli import main
+
+    assert main(["simulate", "cmffc-critical", "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "cmffc-critical.csv").exists()
+    assert "peak_force" in capsys.readouterr().out

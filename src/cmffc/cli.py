@@ -106,13 +106,17 @@ def _check_out(out: Path, force: bool) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cmffc import paper
     from cmffc.analysis import summarise
     from cmffc.plotting import save_figure
     from cmffc.scenario import build, load
 
     out = Path(args.out)
     _check_out(out, args.force)
-    spec, folder = load(args.file)
+    if args.file in paper.CASES and not Path(args.file).exists():
+        spec, folder = paper.scenario(args.file), Path.cwd()  # a shipped name works too
+    else:
+        spec, folder = load(args.file)
     name = spec.name or Path(args.file).stem
     result = build(spec, folder).run()
     with staging(out) as tmp:
@@ -298,7 +302,7 @@ def _build_parser() -> argparse.ArgumentParser:
     schema.set_defaults(func=_cmd_schema)
 
     simu = sub.add_parser("simulate", help="run a scenario file")
-    simu.add_argument("file", help="scenario TOML file")
+    simu.add_argument("file", help="scenario TOML file, or a shipped case name")
     simu.add_argument("--out", required=True, help="output directory")
     simu.add_argument("--force", action="store_true", help="write into a non-empty directory")
     simu.set_defaults(func=_cmd_simulate)

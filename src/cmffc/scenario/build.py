@@ -17,7 +17,7 @@ from cmffc.environment import Plane
 from cmffc.exceptions import ConfigError, SimulationDiverged
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot
-from cmffc.scenario.checks import check_numerics, check_reachable
+from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
 from cmffc.scenario.schema import RobotSpec, SafetySpec, Scenario, ServoSpec, load
 from cmffc.servo import make_servo
 from cmffc.simulate import Servo, Settings, simulate
@@ -116,6 +116,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
     plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping)
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
+    check_force_axes(scenario, plane.normal)
     check_reachable(robot, q0, approach, scenario, 10.0 * c.desired_force / obj.stiffness)
     hcc = c.type == "hcc"
     supervisor = _supervisor(scenario, approach, plane)

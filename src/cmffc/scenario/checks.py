@@ -14,7 +14,36 @@ from cmffc.simulate import Settings
 from cmffc.stability import AxisLoop, effective_mass, rkg_substeps_needed, stable
 from cmffc.trajectory import Approach414
 
-__all__ = ["check_numerics", "check_reachable"]
+__all__ = ["MAX_FORCE_AXIS_ANGLE_DEG", "check_force_axes", "check_numerics", "check_reachable"]
+
+#: Largest angle [deg] between the object's normal and the force axes' span that is allowed.
+MAX_FORCE_AXIS_ANGLE_DEG = 1.0
+
+
+def check_force_axes(scenario: Scenario, normal: np.ndarray) -> None:
+    """The force axes must contain the object's normal, or the force is not regulated.
+
+    Force control acts along the chosen base axes; a normal outside their span leaves
+    part of the contact force under compliance control, and the force ends below Fd
+    (a plane tilted 45° with ``force_axes = [2]`` ends 37 % short).
+
+    Raises:
+        ConfigError: the normal is more than :data:`MAX_FORCE_AXIS_ANGLE_DEG` off the span
+            of the translational force axes.
+    """
+    axes = [a for a in scenario.controller.force_axes if a < 3]
+    inside = float(np.linalg.norm(normal[axes])) if axes else 0.0
+    angle = float(np.degrees(np.arccos(min(1.0, inside))))
+    if angle > MAX_FORCE_AXIS_ANGLE_DEG:
+        names = ["x", "y", "z"]
+        wanted = sorted({*axes, *(i for i in range(3) if abs(normal[i]) > 1e-9)})
+        raise ConfigError(
+            f"the object's normal {np.round(normal, 3).tolist()} is {angle:.1f} deg off the "
+            f"force axes {scenario.controller.force_axes} (controller.force_axes): force "
+            "control acts along base axes only, so the force would end below "
+            f"desired_force; use force_axes = {wanted} "
+            f"(base {', '.join(names[i] for i in wanted)}) or align object.direction"
+        )
 
 
 def check_reachable(robot: Robot, q0: np.ndarray, approach: Approach414, scenario: Scenario,
