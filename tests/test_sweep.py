@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -143,8 +144,13 @@ def test_resume_after_a_kill_repeats_no_finished_run(tmp_path):
         assert first.poll() is None, "the study ended before it could be killed"
         assert time.monotonic() < give_up, "no run finished"
         time.sleep(0.05)
+    children = _children(first.pid)
     first.send_signal(signal.SIGKILL)
     first.wait(timeout=60)
+    give_up = time.monotonic() + 60  # the pool's workers end with the killed study
+    while any(Path(f"/proc/{pid}").exists() for pid in children):
+        assert time.monotonic() < give_up, f"workers {children} outlived the killed study"
+        time.sleep(0.05)
     done = [json.loads(line)["hash"] for line in journal.read_text().splitlines()]
     assert not (out / sweep.RESULTS).exists()
     again = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
@@ -153,6 +159,12 @@ def test_resume_after_a_kill_repeats_no_finished_run(tmp_path):
     table = pd.read_parquet(out / sweep.RESULTS)
     assert list(table["status"]) == ["ok"] * 6
     assert set(done) <= set(table["hash"])
+
+
+def _children(pid: int) -> list[int]:
+    """Child process ids (Linux /proc); empty elsewhere."""
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(v) for v in path.read_text().split()] if path.exists() else []
 
 
 def test_the_cli_refuses_to_overwrite_a_study_without_resume_or_force(tmp_path, capsys):

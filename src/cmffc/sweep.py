@@ -63,6 +63,7 @@ __all__ = ["METRICS", "Run", "SweepSpec", "dask_executor", "expand", "load_spec"
 
 #: The metric columns, named as ``cmffc simulate`` prints them.
 METRICS = tuple(f.name for f in fields(Summary))
+_PR_SET_PDEATHSIG = 1  # Linux prctl option
 RESULTS = "results.parquet"
 TRACES = "traces.parquet"
 JOURNAL = ".sweep-journal.jsonl"
@@ -407,14 +408,23 @@ def _write_traces(folder: Path, new_rows: list[dict[str, Any]]) -> None:
 
 
 def _single_threaded() -> None:
-    """Run a worker's BLAS on one thread.
+    """Prepare a pool worker: BLAS on one thread, and an end with the study's process.
 
-    A run's 6×6 algebra gains nothing from more, and two workers' thread pools spinning on
-    two cores cost about a quarter of the speed-up (measured: 1.4x against 1.7-2x).
+    A run's 6×6 algebra gains nothing from more threads, and two workers' thread pools
+    spinning on two cores cost about a quarter of the speed-up (measured: 1.4x against
+    1.7-2x). On Linux the worker also asks the kernel to end it when the process that
+    started it dies (a study killed with SIGKILL would otherwise leave its workers
+    waiting forever).
     """
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _cores() -> int:
