@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from cmffc import CmffcError, paper
-from cmffc.contact import _model, analyse, loop_matrix
+from cmffc.contact import analyse, loop_matrix, loop_model
 from cmffc.plotting import plot_stability_map, save_figure
 from cmffc.scenario import build
 from cmffc.stability import spectral_radius
@@ -77,7 +77,7 @@ def settles(changes: dict[str, Any]) -> bool:
 def maps(folder: Path, workers: int) -> None:
     """The two stability maps, each with 6 x 6 simulated verdicts."""
     folder.mkdir(parents=True, exist_ok=True)
-    base, _, _ = _model(build(paper.scenario("cmffc-critical")), 0)
+    base, _, _ = loop_model(build(paper.scenario("cmffc-critical")), 0)
     constant = {"controller.damping_policy": "constant"}
     specs = [
         ("Bd [N s/m]", "Km [N/m]", np.geomspace(1.0, 1e5, 70), np.geomspace(1e2, 1e6, 70),

@@ -56,6 +56,7 @@ __all__ = [
     "analyse",
     "damping_ratio",
     "loop_matrix",
+    "loop_model",
     "loop_system",
     "physical_peak_bound",
     "predict",
@@ -265,7 +266,15 @@ def _axis(value: float | list[float], axis: int) -> float:
     return float(value[axis] if isinstance(value, list) else value)
 
 
-def _model(built: Built, delay: int) -> tuple[LoopModel, np.ndarray, np.ndarray]:
+def loop_model(built: Built, delay: int = 0) -> tuple[LoopModel, np.ndarray, np.ndarray]:
+    """The scenario's loop along the normal at the contact pose.
+
+    Returns the :class:`LoopModel`, the diagonal of Mx there and the translational
+    mobility :math:`(J M^{-1} J^T)_{lin}` (for :func:`predict`).
+
+    Raises:
+        ConfigError: the scenario is not a Cartesian CMFFC with a servo, or it is adaptive.
+    """
     spec = built.scenario
     c, sim = spec.controller, spec.simulation
     if c.damping_policy == "adaptive":
@@ -346,7 +355,7 @@ def analyse(built: Built, delay: int = 0) -> Analysis:
     """
     if not (isinstance(delay, int) and delay >= 0):
         raise ConfigError(f"delay = {delay!r}; give a whole number of samples >= 0")
-    model, mx, mobility = _model(built, delay)
+    model, mx, mobility = loop_model(built, delay)
     matrix = loop_matrix(model, selection=0.0)
     eigenvalues = np.linalg.eigvals(matrix)
     radius = spectral_radius(matrix)

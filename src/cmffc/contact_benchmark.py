@@ -32,7 +32,7 @@ import numpy as np
 
 from cmffc import paper
 from cmffc.analysis import summarise
-from cmffc.contact import _model, physical_peak_bound
+from cmffc.contact import loop_model, physical_peak_bound
 from cmffc.exceptions import CmffcError
 from cmffc.scenario import build
 from cmffc.simulate import simulate
@@ -114,7 +114,7 @@ def _one(args: tuple[dict[str, Any], float, str, dict[str, Any]]) -> dict[str, A
         else:
             result = built.run()
         s = summarise(result)
-        model, _, _ = _model(build(paper.scenario("cmffc-critical").replace(
+        model, _, _ = loop_model(build(paper.scenario("cmffc-critical").replace(
             {**changes, "controller.damping_policy": "constant"})), 0)  # fmt: skip
     except CmffcError as e:
         return {**out, "error": " ".join(str(e).split())[:200]}
@@ -153,11 +153,11 @@ def run(out: Path, quick: bool = False, workers: int | None = None) -> Any:
     """Run the benchmark into ``out``; returns the table (pandas DataFrame)."""
     import pandas as pd
 
-    from cmffc.sweep import _single_threaded
+    from cmffc.sweep import init_worker
 
     out.mkdir(parents=True, exist_ok=True)
     grid = cells(quick)
-    with cf.ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
+    with cf.ProcessPoolExecutor(workers, initializer=init_worker) as pool:
         speeds = list(pool.map(_speed, grid))
         jobs = [(cell, speed, row, changes) for cell, speed in zip(grid, speeds, strict=True)
                 for row, changes in _tasks(cell, speed)]  # fmt: skip

@@ -59,7 +59,16 @@ from cmffc.scenario.schema import Scenario, load, set_dotted, validate
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["METRICS", "Run", "SweepSpec", "dask_executor", "expand", "load_spec", "run"]
+__all__ = [
+    "METRICS",
+    "Run",
+    "SweepSpec",
+    "dask_executor",
+    "expand",
+    "init_worker",
+    "load_spec",
+    "run",
+]
 
 #: The metric columns, named as ``cmffc simulate`` prints them.
 METRICS = tuple(f.name for f in fields(Summary))
@@ -362,7 +371,7 @@ def run(
     report(len(unique) - len(todo))
     own = executor is None
     pool = executor or cf.ProcessPoolExecutor(max_workers=workers or _cores(),
-                                              initializer=_single_threaded)  # fmt: skip
+                                              initializer=init_worker)  # fmt: skip
     new_rows: list[dict[str, Any]] = []
     try:
         futures = [pool.submit(_task, r, str(sweep.folder), traces) for r in todo]
@@ -407,7 +416,7 @@ def _write_traces(folder: Path, new_rows: list[dict[str, Any]]) -> None:
         _write_atomic(fresh.sort_values(["run", "t"], kind="stable"), path)
 
 
-def _single_threaded() -> None:
+def init_worker() -> None:
     """Prepare a pool worker: BLAS on one thread, and an end with the study's process.
 
     A run's 6×6 algebra gains nothing from more threads, and two workers' thread pools

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from cmffc.analysis import Summary
-from cmffc.contact import LoopModel, _model, damping_ratio, loop_system, predict
+from cmffc.analysis import Summary, summarise
+from cmffc.contact import LoopModel, damping_ratio, loop_model, loop_system, predict
 from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.exceptions import ConfigError
 from cmffc.scenario.build import Built, build
@@ -137,10 +137,6 @@ class Design:
     bandwidth: float
 
 
-def _evaluate(model: LoopModel) -> tuple[float, bool]:
-    return well_damped(model)
-
-
 def design(model: LoopModel) -> Design:
     """The well-damped gains of largest bandwidth for ``model``'s object, servo and timing.
 
@@ -152,11 +148,7 @@ def design(model: LoopModel) -> Design:
         for kf in _KF_VALUES:
             if static_error(model, kd, kf) > MAX_STATIC_ERROR:
                 continue
-            grid = np.geomspace(1.0, 1e6, 49)
-            for bd in _refine(model, kd, kf, grid):
-                radius, ok = _evaluate(replace(model, damping=bd, stiffness=kd, force_gain=kf))
-                if not ok:
-                    continue
+            for bd, radius in _well_damped_dampings(replace(model, stiffness=kd, force_gain=kf)):
                 candidate = Design(float(bd), float(kd), float(kf), radius,
                                    -math.log(radius) / model.dt)  # fmt: skip
                 if best is None or candidate.bandwidth > best.bandwidth * (1 + 1e-9):
@@ -168,15 +160,26 @@ def design(model: LoopModel) -> Design:
     return best
 
 
-def _refine(model: LoopModel, kd: float, kf: float, grid: np.ndarray) -> np.ndarray:
-    """The grid, plus a finer grid around the smallest well-damped Bd (the fastest)."""
-    oks = [(_evaluate(replace(model, damping=bd, stiffness=kd, force_gain=kf))[1], bd)
-           for bd in grid]  # fmt: skip
-    good = [bd for ok, bd in oks if ok]
+def _well_damped_dampings(model: LoopModel) -> list[tuple[float, float]]:
+    """(Bd, ρ) of every well-damped Bd on a log grid, refined below the smallest of them.
+
+    Each Bd is evaluated once: 49 values over 1…10⁶ N·s/m, then 8 more between the
+    smallest well-damped one (the fastest) and its grid neighbour below.
+    """
+
+    def evaluate(values: np.ndarray) -> list[tuple[float, float]]:
+        out = []
+        for bd in values:
+            radius, ok = well_damped(replace(model, damping=float(bd)))
+            if ok:
+                out.append((float(bd), radius))
+        return out
+
+    good = evaluate(np.geomspace(1.0, 1e6, 49))
     if not good:
-        return np.array([])
-    low = min(good)
-    return np.concatenate((np.array(good), np.geomspace(low / 1.35, low, 9)))
+        return []
+    low = min(bd for bd, _ in good)
+    return good + evaluate(np.geomspace(low / 1.35, low, 9)[:-1])
 
 
 @dataclass(frozen=True)
@@ -237,9 +240,7 @@ def _peak(spec: Scenario, folder: Any, speed: float) -> Summary:
     contact = _contact_time(spec, speed)
     trial = spec.replace({"approach.speed": speed, "simulation.duration": contact + 1.5})
     built = build(trial, folder)
-    _, mx, mobility = _model(built, 0)
-    from cmffc.analysis import summarise
-
+    _, mx, mobility = loop_model(built, 0)
     return summarise(predict(built, mx, mobility), trial.controller.desired_force)
 
 
@@ -258,7 +259,7 @@ def resolve_tuned(spec: Scenario, folder: Any = None) -> Scenario:
     believed = spec.controller.object_model
     probe = spec.replace({"controller.damping_policy": "constant"})
     built = build(probe, folder)
-    model, _, _ = _model(built, 0)
+    model, _, _ = loop_model(built, 0)
     if believed is not None:
         model = replace(model, object_stiffness=believed.stiffness,
                         object_damping=believed.damping)  # fmt: skip
@@ -344,7 +345,7 @@ def tune(built: Built, max_peak: float | None = None, folder: Any = None) -> Tun
     limit = 1.2 * fd if max_peak is None else float(max_peak)
     if not (math.isfinite(limit) and limit > fd):
         raise ConfigError(f"--max-peak {max_peak!r} N; it must exceed the desired force {fd} N")
-    model, _, _ = _model(built, 0)
+    model, _, _ = loop_model(built, 0)
     gains = design(model)
     spec = tuned_scenario(built.scenario, gains)
     if _peak(spec, folder, _SLOWEST).peak_force > limit:
