@@ -117,7 +117,10 @@ def test_a_force_above_the_limit_backs_the_tool_off_along_the_force():
     out = guard.step(_sample(np.array([-20.0, 0, 0, 0, 0, 0])))  # pushed back along -x
     assert out.status == "force-limit"
     np.testing.assert_allclose(out.cartesian.position, [-LIMITS.backoff_speed * DT, 0, 0])
-    assert inner.steps == 0
+    # the inner controller still sees the sample (its supervisor must learn of the contact)
+    # and is rebased onto the back-off, so that it goes on from what was commanded
+    assert inner.steps == 1
+    np.testing.assert_allclose(inner.rebased[-1], out.cartesian.position)
     assert guard.counts["force-limit"] == 1
 
 

@@ -26,24 +26,43 @@ __all__ = ["Plane"]
 
 @dataclass(frozen=True)
 class Plane:
-    """A flat spring–damper object (Eq. 12) occupying the half-space behind a plane.
+    r"""A flat spring–damper object (Eq. 12) occupying the half-space behind a plane.
+
+    A layered object (a soft coating over metal, a pad on a part) has a top layer
+    ``layer_depth`` thick with ``stiffness`` and ``damping``, over a substrate with
+    ``inner_stiffness`` and ``inner_damping``. Below the layer the spring force goes on
+    from its value at the interface, :math:`K_m t + K_2(\delta - t)`, so it is continuous;
+    the viscosity changes there to :math:`B_2`.
 
     Args:
         point: a point of the undeformed surface, base frame [m] (the paper's :math:`x_m`).
         normal: outward normal, pointing from the object towards the tool (normalised here).
-        stiffness: :math:`K_m` [N/m], > 0.
-        damping: :math:`B_m` [N·s/m], ≥ 0.
+        stiffness: :math:`K_m` [N/m], > 0 (of the top layer if layered).
+        damping: :math:`B_m` [N·s/m], ≥ 0 (of the top layer if layered).
+        layer_depth: the top layer's thickness t [m], > 0; None: one material.
+        inner_stiffness: the substrate's :math:`K_2` [N/m], > 0 (with ``layer_depth``).
+        inner_damping: the substrate's :math:`B_2` [N·s/m], ≥ 0 (with ``layer_depth``).
     """
 
     point: np.ndarray
     normal: np.ndarray
     stiffness: float
     damping: float
+    layer_depth: float | None
+    inner_stiffness: float
+    inner_damping: float
     _normal: tuple[float, float, float] = field(init=False, repr=False, compare=False)
     _level: float = field(init=False, repr=False, compare=False)
 
     def __init__(
-        self, point: npt.ArrayLike, normal: npt.ArrayLike, stiffness: float, damping: float
+        self,
+        point: npt.ArrayLike,
+        normal: npt.ArrayLike,
+        stiffness: float,
+        damping: float,
+        layer_depth: float | None = None,
+        inner_stiffness: float | None = None,
+        inner_damping: float | None = None,
     ) -> None:
         p = np.asarray(point, dtype=float)
         n = np.asarray(normal, dtype=float)
@@ -56,6 +75,22 @@ class Plane:
             raise ConfigError(f"object stiffness = {stiffness!r} N/m; it must be finite and > 0")
         if not (np.isfinite(damping) and damping >= 0):
             raise ConfigError(f"object damping = {damping!r} N s/m; it must be finite and >= 0")
+        if layer_depth is not None:
+            if not (np.isfinite(layer_depth) and layer_depth > 0):
+                raise ConfigError(f"object layer depth = {layer_depth!r} m; it must be finite "
+                                  "and > 0")  # fmt: skip
+            if inner_stiffness is None or not (np.isfinite(inner_stiffness)
+                                               and inner_stiffness > 0):  # fmt: skip
+                raise ConfigError(f"object inner stiffness = {inner_stiffness!r} N/m; a layered "
+                                  "object needs one, finite and > 0")  # fmt: skip
+            if inner_damping is None or not (np.isfinite(inner_damping) and inner_damping >= 0):
+                raise ConfigError(f"object inner damping = {inner_damping!r} N s/m; a layered "
+                                  "object needs one, finite and >= 0")  # fmt: skip
+        object.__setattr__(self, "layer_depth", None if layer_depth is None else float(layer_depth))
+        object.__setattr__(self, "inner_stiffness",
+                           float(stiffness if inner_stiffness is None else inner_stiffness))
+        object.__setattr__(self, "inner_damping",
+                           float(damping if inner_damping is None else inner_damping))
         object.__setattr__(self, "point", p)
         object.__setattr__(self, "normal", n / length)
         object.__setattr__(self, "stiffness", float(stiffness))
@@ -77,8 +112,26 @@ class Plane:
         if depth <= 0.0:
             return 0.0
         vx, vy, vz = velocity.tolist()
-        force = self.stiffness * depth - self.damping * (nx * vx + ny * vy + nz * vz)
+        speed = nx * vx + ny * vy + nz * vz
+        layer = self.layer_depth
+        if layer is not None and depth > layer:
+            force = (self.stiffness * layer + self.inner_stiffness * (depth - layer)
+                     - self.inner_damping * speed)  # fmt: skip
+        else:
+            force = self.stiffness * depth - self.damping * speed
         return force if force > 0.0 else 0.0
+
+    @property
+    def hardest(self) -> tuple[float, float]:
+        """The largest stiffness [N/m] and viscosity [N·s/m] of the object's materials."""
+        return max(self.stiffness, self.inner_stiffness), max(self.damping, self.inner_damping)
+
+    def depth_for(self, force: float) -> float:
+        """The penetration [m] at which the object's spring pushes with ``force`` [N] ≥ 0."""
+        layer = self.layer_depth
+        if layer is None or force <= self.stiffness * layer:
+            return force / self.stiffness
+        return layer + (force - self.stiffness * layer) / self.inner_stiffness
 
     def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
@@ -90,10 +143,11 @@ class Plane:
         """Where the tool point rests while pressing with ``force`` [N] (≥ 0).
 
         ``reference`` [m] is projected along the normal onto the surface, then pushed in by
-        ``force / stiffness``: the paper's :math:`x_m - F_d K_m^{-1}` with its misprint
-        resolved — with ``F`` the force on the tool, :math:`F_d = -1` N along x there, and
-        the point lies :math:`|F_d|/K_m` *inside* the object.
+        ``force / stiffness`` (:meth:`depth_for` for a layered object): the paper's
+        :math:`x_m - F_d K_m^{-1}` with its misprint resolved — with ``F`` the force on the
+        tool, :math:`F_d = -1` N along x there, and the point lies :math:`|F_d|/K_m`
+        *inside* the object.
         """
         on_surface = reference + (self.normal @ (self.point - reference)) * self.normal
-        result: np.ndarray = on_surface - (force / self.stiffness) * self.normal
+        result: np.ndarray = on_surface - self.depth_for(force) * self.normal
         return result

@@ -25,8 +25,15 @@ from typing import Any
 import numpy as np
 
 from cmffc.analysis import Summary, summarise
-from cmffc.contact import LoopModel, damping_ratio, loop_model, loop_system, predict
-from cmffc.control.adaptive import AdaptiveDamping
+from cmffc.contact import (
+    LoopModel,
+    damping_ratio,
+    loop_model,
+    loop_system,
+    physical_peak_bound,
+    predict,
+)
+from cmffc.control.adaptive import AdaptiveDamping, ObjectEstimator
 from cmffc.exceptions import ConfigError
 from cmffc.scenario.build import Built, build
 from cmffc.scenario.schema import Scenario
@@ -35,6 +42,7 @@ from cmffc.stability import effective_mass
 from cmffc.trajectory import Approach414
 
 __all__ = [
+    "ADAPTIVE_PEAK",
     "ADAPTIVE_PRIOR",
     "MAX_STATIC_ERROR",
     "Design",
@@ -43,6 +51,7 @@ __all__ = [
     "design",
     "fastest_damping",
     "resolve_tuned",
+    "responsive",
     "static_error",
     "tune",
     "tuned_scenario",
@@ -268,22 +277,27 @@ def resolve_tuned(spec: Scenario, folder: Any = None) -> Scenario:
 
 #: The adaptive policy's prior belief when no [controller.object_model] is given: stiff, so
 #: that its damping is safe (if slow) on any softer object.
-ADAPTIVE_PRIOR = (1e5, 1e3)
+ADAPTIVE_PRIOR = (1e6, 1e4)
 _ADAPTIVE_GRID = np.geomspace(1e2, 1e7, 16)
 
 
 @functools.lru_cache(maxsize=256)
-def fastest_damping(model: LoopModel) -> float:
-    """The smallest well-damped Bd for ``model``'s Kd and Kf (the fastest such loop) [N·s/m].
+def fastest_damping(model: LoopModel, criterion: str = "well-damped") -> float:
+    """The smallest acceptable Bd for ``model``'s Kd and Kf (the fastest such loop) [N·s/m].
 
-    The well-damped Bd of a loop are those above a boundary (see the stability maps); it
-    is found on a log grid of 1…10⁶ N·s/m, then by bisection to 2 %.
+    Acceptable is :func:`well_damped` (``criterion="well-damped"``) or :func:`responsive`
+    (``"responsive"``). The acceptable Bd of a loop are those above a boundary (see the
+    stability maps); it is found on a log grid of 1…10⁶ N·s/m, then by bisection to 2 %.
 
     Raises:
-        ConfigError: no Bd in the range is well damped.
+        ConfigError: no Bd in the range is acceptable.
     """
+
+    def ok(m: LoopModel) -> bool:
+        return well_damped(m)[1] if criterion == "well-damped" else responsive(m)
+
     grid = np.geomspace(1.0, 1e6, 31)
-    good = [bd for bd in grid if well_damped(replace(model, damping=float(bd)))[1]]
+    good = [bd for bd in grid if ok(replace(model, damping=float(bd)))]
     if not good:
         raise ConfigError(f"no well-damped Bd for Km = {model.object_stiffness:g} N/m with Kd = "
                           f"{model.stiffness:g} N/m, Kf = {model.force_gain:g}")  # fmt: skip
@@ -291,19 +305,66 @@ def fastest_damping(model: LoopModel) -> float:
     low = high / (grid[1] / grid[0])
     while high / low > 1.02:
         middle = math.sqrt(low * high)
-        if well_damped(replace(model, damping=middle))[1]:
+        if ok(replace(model, damping=middle)):
             high = middle
         else:
             low = middle
     return high
 
 
-def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> AdaptiveDamping:
-    """The ``adaptive`` policy of ``spec``: a design table over Km, and the prior's design.
+#: The adaptive policy re-approaches an object it has lost at the speed whose impact
+#: peak is this many times the desired force (the tuner's default ``--max-peak``).
+ADAPTIVE_PEAK = 1.2
 
-    The table never uses ``[object]``: the arm's effective mass is taken at the start pose
+
+#: The adaptive policy's criterion lets a sampled-rate mode (a negative real eigenvalue,
+#: from the one-sample kick of Eqs. 9-10) remain if it decays to 2 % within 10 samples.
+ALTERNATING_LIMIT = 0.02 ** (1 / 10)
+#: ... and an overshoot of the linear step response of at most 2 % (the settling band).
+ADAPTIVE_OVERSHOOT = 0.02
+
+
+def responsive(model: LoopModel) -> bool:
+    """Stable, with at most 2 % overshoot and no slow ringing (the adaptive's criterion).
+
+    Looser than :func:`well_damped`: an alternating mode at the sample rate is allowed if
+    it decays to 2 % within 10 samples, complex poles need ζ ≥ 0.5, and the step response
+    may overshoot by 2 %. On stiff objects the strict criterion leaves Bd 4-5 times larger
+    than the exhaustive search's best (Km = 1e5 N/m, 10 ms: 11060 against 2321 N·s/m).
+    """
+    matrix, b = loop_system(model)
+    eigenvalues = np.linalg.eigvals(matrix)
+    radius = float(np.max(np.abs(eigenvalues)))
+    if not radius < 1.0:
+        return False
+    for lam in eigenvalues:
+        if lam.real < 0 and abs(lam.imag) < 1e-12 and abs(lam) > ALTERNATING_LIMIT:
+            return False
+        if abs(lam.imag) >= 1e-12 and abs(lam) > 0.05 * radius and \
+                damping_ratio(complex(lam)) < 0.5:  # fmt: skip
+            return False
+    final = model.object_stiffness * float(np.linalg.solve(np.eye(len(b)) - matrix, b)[0])
+    if not final > 0:
+        return False
+    samples = int(min(3000, max(50, 8 * math.log(1e-3) / math.log(max(radius, 1e-12)))))
+    z = np.zeros(len(b))
+    km, bm = model.object_stiffness, model.object_damping
+    for _ in range(samples):
+        z = matrix @ z + b
+        if km * z[0] + bm * z[1] > final * (1.0 + ADAPTIVE_OVERSHOOT):
+            return False
+    return True
+
+
+def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> AdaptiveDamping:
+    """The ``adaptive`` policy of ``spec``: design and speed tables over Km, and a prior.
+
+    The tables never use ``[object]``: the arm's effective mass is taken at the start pose
     along the approach direction, the object's viscosity as the prior's ratio Bm/Km times
-    its stiffness, Kd and Kf as the scenario gives them on the force axis.
+    its stiffness, Kf as the scenario gives it on the force axis and Kd = 0 (the force
+    mode integrates, see :class:`~cmffc.control.adaptive.AdaptiveDamping`). The speed
+    table holds, per stiffness, the approach speed whose impact peak is
+    :data:`ADAPTIVE_PEAK` × Fd, capped at the scenario's approach speed.
     """
     c, sim = spec.controller, spec.simulation
     if spec.servo is None:
@@ -314,14 +375,24 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
     state = robot.state(robot_q0(spec, robot), np.zeros(robot.n))
     normal = -approach.direction
     mass = effective_mass(state.jacobian, state.inertia, normal)
-    kd, kf = (float(v[axis] if isinstance(v, list) else v) for v in (c.stiffness, c.force_gain))
-    base = LoopModel(mass, float(state.cartesian_inertia_diagonal[axis]), km0, bm0, kd, 1.0, kf,
+    kf = float(c.force_gain[axis] if isinstance(c.force_gain, list) else c.force_gain)
+    base = LoopModel(mass, float(state.cartesian_inertia_diagonal[axis]), km0, bm0, 0.0, 1.0, kf,
                      sim.dt, sim.servo_substeps, spec.servo.bandwidth)  # fmt: skip
     ratio = bm0 / km0
     table = np.array([fastest_damping(replace(base, object_stiffness=float(k),
-                                              object_damping=float(k) * ratio))
+                                              object_damping=float(k) * ratio), "responsive")
                       for k in _ADAPTIVE_GRID])  # fmt: skip
-    return AdaptiveDamping(axis, normal, _ADAPTIVE_GRID, table, fastest_damping(base))
+    peak = ADAPTIVE_PEAK * c.desired_force
+    speed = spec.approach.speed
+
+    def safe(km: float, bm: float) -> float:
+        return min(speed, peak / physical_peak_bound(1.0, sim.dt, mass, km, bm))
+
+    speeds = np.array([safe(float(k), float(k) * ratio) for k in _ADAPTIVE_GRID])
+    estimator = ObjectEstimator(force_threshold=c.contact_threshold)
+    return AdaptiveDamping(axis, normal, _ADAPTIVE_GRID, table,
+                           fastest_damping(base, "responsive"), speeds,
+                           safe(km0, bm0), kf * c.desired_force, estimator)  # fmt: skip
 
 
 def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:

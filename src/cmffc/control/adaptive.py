@@ -8,16 +8,23 @@ a threshold and with excitation: the tool has moved since the last update. Its e
 are kept within physical bounds, and a covariance reset follows a jump of the object
 (a coating worn through, say).
 
-:class:`AdaptiveDamping` turns the estimate into the force axis's desired damping. The design
-of :mod:`cmffc.tuning` (the sampled loop's fastest well-damped Bd) is computed in advance on a
-log grid of object stiffness, with Kd and Kf kept. While the estimate has not converged, the
-prior design holds. After convergence, Bd follows the design at the estimated stiffness
-(interpolated in log–log). It never reads the true object.
+:class:`AdaptiveDamping` runs the force axis without any model of the object:
 
-**Experimental**, measured on the paper's press (Bm = Km/100 s, Fd = 1 N, 10 ms). The
-estimates are exact to the digits printed for Km = 1e2…1e4, and the force then settles in
-0.16–0.67 s. For Km ≥ 1e5 it does not work yet: the impact, handled by the stiff prior's
-damping, bounces (294 N peak at 1e5), and the estimate runs to its bound.
+* **No balanced position.** Kd on the force axis is S·Kd, so in force mode the compliance
+  model integrates the force error (:math:`B_d\dot X = K_f(F - F_d)`): the force converges
+  to Fd whatever the object's and the servo's stiffness, and the desired position only
+  comes to rest where the approach stopped (the supervisor's ``target = "rest"``).
+* **Contact stops the approach at once**: the supervisor goes from approach to force
+  mode at the first sample above the contact threshold (no compliance phase).
+* **In contact**, Bd is the fastest design of :func:`cmffc.tuning.responsive` at the
+  largest converged stiffness estimate so far (a prior's design until then). Bd rises at
+  once and falls by at most :data:`DAMPING_FALL` per sample, so a new estimate never
+  makes the command jump.
+* **Out of contact in force mode** (after a bounce), Bd = Kf·Fd / v: the tool seeks the
+  object at the speed v whose impact peak is 1.2 Fd at the estimated stiffness (capped
+  at the approach speed), so the second touch is gentle.
+
+It never reads the true object. Measured in the contact benchmark (see docs/contact.md).
 """
 
 from __future__ import annotations
@@ -29,8 +36,11 @@ import numpy as np
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["AdaptiveDamping", "ObjectEstimator"]
+__all__ = ["DAMPING_FALL", "AdaptiveDamping", "ObjectEstimator"]
 
+#: Largest fall of the force axis's Bd in one sample in contact (×0.5): a sudden fall
+#: would make the command jump (the model's rate is Kf·(F − Fd)/Bd), and the guard cut it.
+DAMPING_FALL = 0.5
 #: Prior variances of (c [N²], Km [(N/m)²], Bm [(N·s/m)²]): uninformative over the bounds.
 _PRIOR_VARIANCE = (1e4, 1e14, 1e10)
 
@@ -53,7 +63,7 @@ class ObjectEstimator:
 
     forgetting: float = 0.98
     force_threshold: float = 0.05
-    min_motion: float = 1e-6
+    min_motion: float = 1e-7
     stiffness_bounds: tuple[float, float] = (10.0, 1e8)
     damping_bound: float = 1e6
     settle: int = 8
@@ -125,15 +135,22 @@ class ObjectEstimator:
 
 @dataclass
 class AdaptiveDamping:
-    """Bd on one force axis from the online stiffness estimate (see the module doc).
+    """The force axis's Bd and Kd from the online estimate (see the module doc).
 
     Args:
         axis: the force axis (0..5).
         normal: the object's outward normal (base frame, unit), (3,), the direction of the
             force that is measured; its position is not used.
-        stiffness_grid: object stiffness values of the design table [N/m], increasing.
+        stiffness_grid: object stiffness values of the tables [N/m], increasing.
         damping_table: the designed Bd at each of them [N·s/m].
-        prior_damping: Bd until the estimate has converged [N·s/m].
+        prior_damping: Bd in contact until the estimate has converged [N·s/m].
+        speed_table: the largest re-approach speed at each stiffness [m/s]: the speed
+            whose impact peak (:func:`cmffc.contact.physical_peak_bound`) is the allowed
+            peak.
+        prior_speed: the re-approach speed while there is no estimate [m/s].
+        search_damping: Bd·(speed) of the force axis out of contact [N]: the force mode
+            moves the tool towards the object at ``search_damping / Bd``, so out of
+            contact Bd = ``search_damping`` / (re-approach speed). It is Kf·Fd.
         estimator: the object estimator.
     """
 
@@ -142,32 +159,74 @@ class AdaptiveDamping:
     stiffness_grid: np.ndarray
     damping_table: np.ndarray
     prior_damping: float
+    speed_table: np.ndarray
+    prior_speed: float
+    search_damping: float
     estimator: ObjectEstimator = field(default_factory=ObjectEstimator)
     law: str = "cmffc"
     floored: int = 0
+    in_contact: bool = False
+    #: the stiffness the design follows: the largest converged estimate so far [N/m]
+    design_stiffness: float = math.nan
+    #: Bd on the force axis at the last sample [N·s/m] (NaN before the first)
+    last_damping: float = math.nan
 
     def reset(self) -> None:
         """Forget the object."""
         self.estimator.reset()
         self.floored = 0
+        self.in_contact = False
+        self.design_stiffness = math.nan
+        self.last_damping = math.nan
 
     def observe(self, position: np.ndarray, velocity: np.ndarray, wrench: np.ndarray) -> None:
         """Feed one sample: tool position [m], velocity [m/s], measured wrench [N; N·m]."""
         n = self.normal
         force = float(wrench[:3] @ n)  # the object pushes along its outward normal
+        self.in_contact = force > self.estimator.force_threshold
         self.estimator.update(-float(position @ n), -float(velocity @ n), force)
+
+    def _table(self, table: np.ndarray, stiffness: float) -> float:
+        grid = self.stiffness_grid
+        k = min(max(stiffness, grid[0]), grid[-1])
+        return float(np.exp(np.interp(math.log(k), np.log(grid), np.log(table))))
 
     def design_damping(self, stiffness: float) -> float:
         """The designed Bd at object stiffness ``stiffness`` [N/m] (log–log interpolation)."""
-        grid = self.stiffness_grid
-        k = min(max(stiffness, grid[0]), grid[-1])
-        return float(np.exp(np.interp(math.log(k), np.log(grid), np.log(self.damping_table))))
+        return self._table(self.damping_table, stiffness)
+
+    def reapproach_speed(self) -> float:
+        """The speed at which the force mode seeks the object out of contact [m/s]."""
+        e = self.estimator
+        return self._table(self.speed_table, e.stiffness) if e.updates else self.prior_speed
+
+    def model_stiffness(self, stiffness: np.ndarray, selection: np.ndarray) -> np.ndarray:
+        """Kd per axis: on the force axis S·Kd, so that the force mode integrates the error.
+
+        Without the object the balanced position is unknown; with Kd = 0 in force mode
+        the force converges to Fd wherever the desired position rests, whatever the
+        object's and the servo's stiffness.
+        """
+        out = stiffness.copy()
+        out[self.axis] *= selection[self.axis]
+        return out
 
     def apply(self, damping: np.ndarray, mx_diagonal: np.ndarray, stiffness: np.ndarray,
               force_gain: np.ndarray, selection: np.ndarray) -> np.ndarray:  # fmt: skip
         """The damping per axis: the force axis's from the estimate (or the prior)."""
-        del mx_diagonal, stiffness, force_gain, selection
+        del mx_diagonal, stiffness, force_gain
         out = damping.copy()
         e = self.estimator
-        out[self.axis] = self.design_damping(e.stiffness) if e.converged else self.prior_damping
+        if e.converged and not e.stiffness <= self.design_stiffness:  # NaN-safe maximum
+            self.design_stiffness = e.stiffness
+        known = math.isfinite(self.design_stiffness)
+        if self.in_contact:
+            wanted = self.design_damping(self.design_stiffness) if known else self.prior_damping
+        elif selection[self.axis] < 1.0:  # force mode, no contact: seek it, slowly enough
+            wanted = self.search_damping / self.reapproach_speed()
+        else:
+            wanted = self.prior_damping
+        if self.in_contact and math.isfinite(self.last_damping):
+            wanted = max(wanted, DAMPING_FALL * self.last_damping)  # in contact Bd falls gradually
+        self.last_damping = out[self.axis] = wanted
         return out

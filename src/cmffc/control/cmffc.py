@@ -45,15 +45,21 @@ def discretise(
 
     Args:
         damping: diagonal of :math:`B_d` [N·s/m], > 0.
-        stiffness: diagonal of :math:`K_d` [N/m], > 0.
+        stiffness: diagonal of :math:`K_d` [N/m], ≥ 0. Where it is 0 the model is the
+            integrator :math:`B_d\dot X = u` (the limit of the formula below).
         dt: sampling time [s].
 
     Returns:
         ``(phi, gamma)`` with :math:`X(k) = \phi X(k-1) + \gamma u(k)`:
-        :math:`\phi = e^{-K_d\Delta t/B_d}` and :math:`\gamma = (1-\phi)/K_d` [m/N].
+        :math:`\phi = e^{-K_d\Delta t/B_d}` and :math:`\gamma = (1-\phi)/K_d` [m/N]
+        (:math:`\Delta t/B_d` where :math:`K_d = 0`; computed with ``expm1``, so that a
+        small :math:`K_d` loses no digits).
     """
-    phi = np.exp(-stiffness / damping * dt)
-    return phi, (1.0 - phi) / stiffness
+    rate = stiffness / damping * dt
+    phi = np.exp(-rate)
+    # (1 - e^-a)/Kd = (dt/Bd)(1 - e^-a)/a, with (1 - e^-a)/a -> 1 as a -> 0
+    ratio = np.divide(-np.expm1(-rate), rate, out=np.ones_like(rate), where=rate > 0)
+    return phi, dt / damping * ratio
 
 
 def compliance_step(
@@ -136,6 +142,13 @@ class _CmffcBase:
             mx = self.inertia(sample)
         return policy.apply(self.damping, mx, self.stiffness, self.force_gain, phase.selection)
 
+    def _model_stiffness(self, phase: Phase) -> np.ndarray:
+        """Kd of this sample: the policy's (adaptive: integral force mode), else the given."""
+        policy = self.critical
+        if isinstance(policy, AdaptiveDamping):
+            return policy.model_stiffness(self.stiffness, phase.selection)
+        return self.stiffness
+
     def _model_input(self, phase: Phase, wrench: np.ndarray) -> np.ndarray:
         s = phase.selection
         u: np.ndarray = s * wrench + (1.0 - s) * self.force_gain * (
@@ -206,7 +219,7 @@ class CartesianCmffc(_CmffcBase):
         phase = self.supervisor.update(sample.t, wrench)
         damping = self._damping(phase, sample)
         u = self._model_input(phase, wrench)
-        offset = compliance_step(self._offset, u, damping, self.stiffness, self.dt)
+        offset = compliance_step(self._offset, u, damping, self._model_stiffness(phase), self.dt)
         desired = phase.desired
         position = desired.position + offset[:3]
         rotation = pin.exp3(offset[3:]) @ desired.rotation

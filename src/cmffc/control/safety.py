@@ -8,7 +8,9 @@ through a :class:`Guard` before it reaches a servo or a robot:
   safe command is held (same pose, zero velocity and acceleration); the fault is
   reported; control resumes at the first sane reading, from the held pose.
 * **Force limit**: a contact force above ``force_limit`` makes the tool back off along
-  the measured force at ``backoff_speed`` until the force is below the limit again.
+  the measured force at ``backoff_speed`` until the force is below the limit again. The
+  inner controller is still stepped with the sample (so that its supervisor sees the
+  contact and an estimator the force), and is then rebased onto the back-off command.
 * **Command limits**: each sample's command may move at most ``max_step`` [m] and
   ``max_rotation_step`` [rad] from the previous one (so its finite-difference speed is
   bounded too); a limited command is fed back to the inner controller, so that its
@@ -160,6 +162,9 @@ class Guard:
         force = math.sqrt(fx * fx + fy * fy + fz * fz)
         if force > self.limits.force_limit:
             self._report(sample.t, FORCE_LIMIT, f"contact force {force:.3g} N")
+            # the inner controller must learn of the contact (mode, estimates), although
+            # its command is replaced by the back-off: it is rebased onto that below
+            self._last_command = self.controller.step(sample)
             away = wrench[:3] / force * (self.limits.backoff_speed * self.dt)
             return self._emit(self._last.position + away, self._last.rotation, FORCE_LIMIT)
         command = self.controller.step(sample)

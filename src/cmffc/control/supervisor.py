@@ -18,6 +18,13 @@ chosen so that the approach speed is shed over the remaining gap without oversho
 the balanced position (T = 2·gap/speed, for which the quintic is monotone), clipped to
 [``min_switch_time``, ``max_switch_time``]; a fixed ``switch_time`` may be given instead,
 and ``switch_time = 0`` is the paper's instantaneous switch.
+
+With ``target = "rest"`` (the adaptive policy, which does not know the object) the
+desired position does not go to a balanced position computed from an object model: it
+comes to rest from the approach's motion over ``min_switch_time`` (or ``switch_time``),
+at x + v·T/2 (the shortest smooth stop), and the force loop alone (Kd = 0 in force mode)
+finds the force. Coming back to where the contact was detected instead was tried: on
+stiff objects it pulls the tool off (more contact losses).
 """
 
 from __future__ import annotations
@@ -77,6 +84,9 @@ class Supervisor:
         switch_time: fixed duration of the switch [s], ≥ 0; None chooses it (see above).
         min_switch_time: shortest chosen switch [s], > 0.
         max_switch_time: longest chosen switch [s], ≥ ``min_switch_time``.
+        target: where the desired position goes in force mode: ``"balanced"`` (the
+            paper's balanced position, from ``plane``'s stiffness) or ``"rest"`` (it
+            comes to rest from the approach's motion; ``plane`` gives only the normal).
     """
 
     def __init__(
@@ -92,6 +102,7 @@ class Supervisor:
         switch_time: float | None = None,
         min_switch_time: float = 0.02,
         max_switch_time: float = 0.5,
+        target: str = "balanced",
     ) -> None:
         if not (np.isfinite(desired_force) and desired_force > 0):
             raise ConfigError(f"desired_force = {desired_force!r} N; it must be finite and > 0")
@@ -109,6 +120,8 @@ class Supervisor:
                 f"min_switch_time = {min_switch_time!r} s, max_switch_time = "
                 f"{max_switch_time!r} s; they must satisfy 0 < min <= max"
             )
+        if target not in ("balanced", "rest"):
+            raise ConfigError(f"target = {target!r}; it must be 'balanced' or 'rest'")
         if not force_axes or any(a not in range(6) for a in force_axes):
             raise ConfigError(f"force_axes = {force_axes!r}; give axes among 0..5")
         self.approach = approach
@@ -121,6 +134,7 @@ class Supervisor:
         self.switch_time = switch_time
         self.min_switch_time = float(min_switch_time)
         self.max_switch_time = float(max_switch_time)
+        self.target = target
         #: desired wrench on the tool (force; moment) [N; N·m]: Fd along the plane normal
         self.desired_wrench = np.zeros(6)
         self.desired_wrench[:3] = self.desired_force * plane.normal
@@ -159,6 +173,11 @@ class Supervisor:
         self.switch_start = t
         ref = self.approach(t)
         self._from = ref
+        if self.target == "rest":
+            self.transition_time = (self.min_switch_time if self.switch_time is None
+                                    else self.switch_time)  # fmt: skip
+            self._balanced = ref.position + ref.velocity[:3] * (0.5 * self.transition_time)
+            return
         self._balanced = self.plane.balanced_position(ref.position, self.desired_force)
         if self.switch_time is not None:
             self.transition_time = self.switch_time

@@ -114,10 +114,12 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     start = robot.pose(q0)
     obj, c = scenario.object, scenario.controller
     direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
-    plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping)
+    sub = obj.substrate
+    plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping,
+                  *((sub.depth, sub.stiffness, sub.damping) if sub else ()))  # fmt: skip
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
     check_force_axes(scenario, plane.normal)
-    check_reachable(robot, q0, approach, scenario, 10.0 * c.desired_force / obj.stiffness)
+    check_reachable(robot, q0, approach, scenario, plane.depth_for(10.0 * c.desired_force))
     hcc = c.type == "hcc"
     supervisor = _supervisor(scenario, approach, plane)
     critical = _critical(scenario, direction)
@@ -151,9 +153,11 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supe
     c = scenario.controller
     return Supervisor(
         approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
-        compliance_phase=c.type != "hcc", contact_threshold=c.contact_threshold,
+        compliance_phase=c.type != "hcc" and c.damping_policy != "adaptive",
+        contact_threshold=c.contact_threshold,
         switch_ratio=c.switch_ratio,
         switch_time=None if c.switch_time == "auto" else float(c.switch_time),
+        target="rest" if c.damping_policy == "adaptive" else "balanced",
     )  # fmt: skip
 
 

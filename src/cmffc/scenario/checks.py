@@ -100,7 +100,7 @@ def _loops(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
     mass = effective_mass(state.jacobian, state.inertia, plane.normal)
     c = scenario.controller
     if scenario.servo is not None:
-        km, bm = plane.stiffness / mass, plane.damping / mass
+        km, bm = plane.hardest[0] / mass, plane.hardest[1] / mass
         kp, kv = servo_gains(scenario.servo.bandwidth)
         period = settings.dt / settings.servo_substeps
         keys = "servo.bandwidth, simulation.servo_substeps"
@@ -117,20 +117,20 @@ def _loops(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
     if c.damping_policy == "critical":
         mx = state.cartesian_inertia_diagonal
         for i in c.force_axes:
-            tilde = critical_damping(float(mx[i]), float(kd[i]), plane.stiffness,
-                                     plane.damping, float(kf[i]), 0.0, law="hcc")  # fmt: skip
+            tilde = critical_damping(float(mx[i]), float(kd[i]), plane.hardest[0],
+                                     plane.hardest[1], float(kf[i]), 0.0, law="hcc")  # fmt: skip
             bd_force[i] = max(c.damping_floor, float(tilde))
     spring = np.zeros((6, 6))
     spring[:3, :3] = np.outer(plane.normal, plane.normal)
     # force mode (S = 0 on the force axes): held wrench -Bd v + (S Kd) e + (Kf - 1) F
     feedthrough = np.diag(np.where(force, kf - 1.0, 0.0)) @ spring
-    held_x = mobility @ (np.diag(np.where(force, 0.0, kd)) + feedthrough * plane.stiffness)
-    held_v = mobility @ (np.diag(bd_force) + feedthrough * plane.damping)
+    held_x = mobility @ (np.diag(np.where(force, 0.0, kd)) + feedthrough * plane.hardest[0])
+    held_v = mobility @ (np.diag(bd_force) + feedthrough * plane.hardest[1])
     keys = "controller.stiffness, controller.damping, controller.force_gain, simulation.dt"
     return [(AxisLoop("the HCC loop in free space", mobility @ np.diag(kd),
                       mobility @ np.diag(bd), 0.0 * mobility, 0.0 * mobility, settings.dt), keys),
             (AxisLoop("the HCC force loop in contact", held_x, held_v,
-                      mobility @ spring * plane.stiffness, mobility @ spring * plane.damping,
+                      mobility @ spring * plane.hardest[0], mobility @ spring * plane.hardest[1],
                       settings.dt), keys + ", object.stiffness, object.damping")]  # fmt: skip
 
 

@@ -70,8 +70,21 @@ class RobotSpec(_Strict):
     )
 
 
+class SubstrateSpec(_Strict):
+    """What lies under a top layer: a soft coating over metal, a pad on a part."""
+
+    depth: Positive = _key("thickness of the top layer (object.stiffness, object.damping) "
+                           "above the substrate", "m")  # fmt: skip
+    stiffness: Positive = _key("the substrate's stiffness; the spring force goes on from its "
+                               "value at the interface", "N/m")  # fmt: skip
+    damping: NonNegative = _key("the substrate's viscosity", "N·s/m")
+
+
 class ObjectSpec(_Strict):
-    """The spring–damper object of Eq. (12): a plane facing the approach."""
+    """The spring–damper object of Eq. (12): a plane facing the approach.
+
+    ``[object.substrate]`` makes it layered: the stiffness changes at a depth.
+    """
 
     distance: Positive = _key("gap from the start tool point to the surface, along direction",
                               "m")  # fmt: skip
@@ -81,6 +94,10 @@ class ObjectSpec(_Strict):
     )
     stiffness: Positive = _key("the object's stiffness Km", "N/m")
     damping: NonNegative = _key("the object's viscosity Bm", "N·s/m")
+    substrate: SubstrateSpec | None = _key(
+        "a substrate under a top layer of the object's stiffness (omit: one material)",
+        default=None,
+    )
 
     @field_validator("direction")
     @classmethod
