@@ -87,10 +87,14 @@ class Plane:
                 raise ConfigError(f"object inner damping = {inner_damping!r} N s/m; a layered "
                                   "object needs one, finite and >= 0")  # fmt: skip
         object.__setattr__(self, "layer_depth", None if layer_depth is None else float(layer_depth))
-        object.__setattr__(self, "inner_stiffness",
-                           float(stiffness if inner_stiffness is None else inner_stiffness))
-        object.__setattr__(self, "inner_damping",
-                           float(damping if inner_damping is None else inner_damping))
+        object.__setattr__(
+            self,
+            "inner_stiffness",
+            float(stiffness if inner_stiffness is None else inner_stiffness),
+        )
+        object.__setattr__(
+            self, "inner_damping", float(damping if inner_damping is None else inner_damping)
+        )
         object.__setattr__(self, "point", p)
         object.__setattr__(self, "normal", n / length)
         object.__setattr__(self, "stiffness", float(stiffness))
