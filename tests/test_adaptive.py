@@ -65,3 +65,90 @@ def test_adaptive_needs_the_cartesian_cmffc():
     spec = paper.scenario("hcc-critical").replace({"controller.damping_policy": "adaptive"})
     with pytest.raises(ConfigError, match="adaptive"):
         build(spec)
+
+
+@pytest.mark.parametrize("km", [1e5, 1e6])
+def test_adaptive_presses_stiff_objects_without_a_steady_state_error(km):
+    # the force mode integrates (Kd = 0 there), so neither the object's nor the servo's
+    # stiffness leaves an error: the paper's balanced position would leave about 1.7 %
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "adaptive", "object.stiffness": km,
+        "object.damping": km / 100, "approach.speed": 0.002, "simulation.duration": 14.0,
+        "simulation.dt": 0.004, "simulation.servo_substeps": 4})  # fmt: skip
+    built = build(spec)
+    r = built.run()
+    s = r.summary()
+    assert abs(s.steady_state_error) <= 0.005
+    assert s.settling_time <= 2.0
+    # the first impact is what 2 mm/s gives; a bounce is met again at a gentle speed
+    from cmffc.contact import loop_model, physical_peak_bound
+
+    mass = loop_model(build(spec.replace({"controller.damping_policy": "constant"})), 0)[0].mass
+    assert s.peak_force <= 1.1 * physical_peak_bound(0.002, 0.004, mass, km, km / 100)
+    estimate = r.object_stiffness_estimate[np.isfinite(r.object_stiffness_estimate)]
+    assert estimate[-1] == pytest.approx(km, rel=0.05)
+
+
+def _policy():
+    spec = paper.scenario("cmffc-critical").replace({"controller.damping_policy": "adaptive"})
+    built = build(spec)
+    return adaptive_policy(built.scenario, built.robot, built.approach), spec
+
+
+def test_the_adaptive_damping_falls_gradually_in_contact_and_rises_at_once():
+    from cmffc.control.adaptive import DAMPING_FALL
+
+    policy, _ = _policy()
+    base, force_mode = np.full(6, 20.0), np.zeros(6)
+    policy.in_contact = True
+    first = policy.apply(base, base, base, base, force_mode)[0]
+    assert first == pytest.approx(policy.prior_damping)
+    policy.design_stiffness = 100.0  # a soft object: its design is far below the prior's
+    target = policy.design_damping(100.0)
+    assert target < DAMPING_FALL**3 * first
+    seen = [policy.apply(base, base, base, base, force_mode)[0] for _ in range(3)]
+    np.testing.assert_allclose(seen, first * DAMPING_FALL ** np.arange(1, 4), rtol=1e-12)
+    policy.design_stiffness = 1e7  # stiffer: Bd rises at once
+    assert policy.apply(base, base, base, base, force_mode)[0] == pytest.approx(
+        policy.design_damping(1e7)
+    )
+
+
+def test_out_of_contact_the_force_mode_seeks_the_object_at_the_safe_speed():
+    policy, spec = _policy()
+    base = np.full(6, 20.0)
+    policy.in_contact = False
+    bd = policy.apply(base, base, base, base, np.zeros(6))[0]
+    fd, kf = spec.controller.desired_force, 1.0
+    speed = kf * fd / bd  # Bd X' = Kf (F - Fd) with F = 0
+    assert speed == pytest.approx(policy.reapproach_speed())
+    assert speed <= spec.approach.speed
+    # an impact at that speed on the prior's object stays at 1.2 Fd (the bound is linear in v)
+    from cmffc.contact import physical_peak_bound
+    from cmffc.stability import effective_mass
+    from cmffc.tuning import ADAPTIVE_PRIOR
+
+    built = build(spec)
+    state = built.robot.state(built.q0, np.zeros(built.robot.n))
+    mass = effective_mass(state.jacobian, state.inertia, -built.approach.direction)
+    peak = physical_peak_bound(speed, spec.simulation.dt, mass, *ADAPTIVE_PRIOR)
+    assert peak == pytest.approx(1.2 * fd, rel=1e-6)
+
+
+def test_adaptive_tracks_a_soft_coating_onto_the_metal_below_without_losing_contact():
+    # 2 mm of 1e3 N/m over 1e5 N/m: 5 N needs the metal. [controller.object_model] says
+    # what may lie below, which caps the push so that meeting it stays gentle.
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "adaptive", "controller.desired_force": 5.0,
+        "controller.contact_threshold": 0.25, "simulation.dt": 0.004,
+        "simulation.servo_substeps": 4, "simulation.duration": 4.0,
+        "object.substrate": {"depth": 0.002, "stiffness": 1e5, "damping": 1e3},
+        "controller.object_model": {"stiffness": 1e5, "damping": 1e3}})  # fmt: skip
+    r = build(spec).run()
+    s = r.summary()
+    assert s.contact_losses == 0
+    assert s.peak_force <= 1.2 * 5.0
+    assert s.settling_time <= 1.0
+    assert abs(s.steady_state_error) <= 0.02 * 5.0
+    # the fit restarted on the metal and found it
+    assert r.object_stiffness_estimate[-1] == pytest.approx(1e5, rel=0.1)

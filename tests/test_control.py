@@ -94,3 +94,63 @@ def test_unknown_critical_damping_law_is_refused():
         critical_damping(1, 1, 1, 1, 1, 1, law="pid")
     with pytest.raises(ConfigError, match="axes"):
         CriticalDamping("cmffc", (7,), np.zeros(6), np.zeros(6))
+
+
+def test_the_compliance_model_with_no_stiffness_is_the_integrator_and_its_limit():
+    bd, dt = np.array([50.0, 50.0]), 0.01
+    phi, gamma = discretise(bd, np.array([0.0, 1e-9]), dt)
+    np.testing.assert_allclose(phi, [1.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(gamma, [dt / 50.0, dt / 50.0], rtol=1e-9)
+    # a small Kd loses no digits against the exact (1 - e^-a)/Kd
+    kd = np.array([1e-3])
+    exact = -np.expm1(-1e-3 / 50.0 * dt) / 1e-3
+    np.testing.assert_allclose(discretise(bd[:1], kd, dt)[1], exact, rtol=1e-14)
+
+
+def _rest_supervisor(stiffness):
+    from cmffc.control import Supervisor
+    from cmffc.environment import Plane
+    from cmffc.trajectory import Approach414
+
+    approach = Approach414(np.eye(4), [1.0, 0.0, 0.0], 0.02, 0.1)
+    plane = Plane([0.01, 0.0, 0.0], [-1.0, 0.0, 0.0], stiffness, 0.0)
+    return Supervisor(approach, plane, 1.0, compliance_phase=False, target="rest")
+
+
+def test_the_rest_target_stops_smoothly_and_never_uses_the_object():
+    soft, stiff = _rest_supervisor(1e2), _rest_supervisor(1e6)
+    dt, pressed = 0.001, np.array([-0.5, 0, 0, 0, 0, 0])
+    times = np.arange(0.0, 1.0, dt)
+    phases = []
+    for t in times:
+        wrench = pressed if t >= 0.6 else np.zeros(6)  # contact at 0.6 s
+        a, b = soft.update(t, wrench), stiff.update(t, wrench)
+        np.testing.assert_array_equal(a.desired.position, b.desired.position)
+        phases.append(a)
+    contact = round(0.6 / dt)
+    before = phases[contact - 1].desired
+    x = np.array([p.desired.position[0] for p in phases])
+    v = np.array([p.desired.velocity[0] for p in phases])
+    assert phases[contact].mode == "force"
+    T = soft.transition_time
+    assert pytest.approx(soft.min_switch_time) == T
+    # it comes to rest at x + v T / 2 from the contact sample, monotonically, at once
+    start = soft.approach(0.6)
+    assert x[-1] == pytest.approx(start.position[0] + 0.5 * start.velocity[0] * T, rel=1e-12)
+    assert np.all(np.diff(x[contact - 1 :]) >= -1e-15)
+    assert v[-1] == 0.0
+    assert abs(v[contact] - before.velocity[0]) <= 0.05 * before.velocity[0]
+
+
+def test_an_unknown_target_is_refused():
+    from cmffc.control import Supervisor
+    from cmffc.environment import Plane
+    from cmffc.trajectory import Approach414
+
+    with pytest.raises(ConfigError, match="target"):
+        Supervisor(
+            Approach414(np.eye(4), [1.0, 0, 0], 0.02, 0.1),
+            Plane([0.01, 0, 0], [-1.0, 0, 0], 1e3, 0.0),
+            1.0,
+            target="nearest",
+        )

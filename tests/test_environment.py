@@ -91,3 +91,29 @@ def test_hold_stays_at_its_pose_with_zero_velocity_and_acceleration():
         np.testing.assert_array_equal(ref.rotation, rot)
         np.testing.assert_array_equal(ref.velocity, np.zeros(6))
         np.testing.assert_array_equal(ref.acceleration, np.zeros(6))
+
+
+def test_a_layered_object_stiffens_at_its_depth_with_a_continuous_spring_force():
+    plane = Plane([0.0, 0, 0], [-1.0, 0, 0], 1e3, 0.0, 0.002, 1e5, 0.0)
+    depths = (0.0019999, 0.002, 0.0020001)
+    at = [plane.normal_force(np.array([d, 0, 0]), np.zeros(3)) for d in depths]
+    assert at[1] == pytest.approx(2.0)
+    assert at[0] == pytest.approx(2.0 - 1e3 * 1e-7)
+    assert at[2] == pytest.approx(2.0 + 1e5 * 1e-7)
+    for force in (0.5, 2.0, 7.0):  # depth_for inverts the spring, in either material
+        depth = plane.depth_for(force)
+        assert plane.normal_force(np.array([depth, 0, 0]), np.zeros(3)) == pytest.approx(force)
+    assert plane.hardest == (1e5, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ((-1.0, 1e5, 0.0), "layer depth"),
+        ((0.001, None, 0.0), "inner stiffness"),
+        ((0.001, 1e5, -1.0), "inner damping"),
+    ],
+)
+def test_bad_layers_are_refused(extra, match):
+    with pytest.raises(ConfigError, match=match):
+        Plane([0.0, 0, 0], [-1.0, 0, 0], 1e3, 0.0, *extra)

@@ -265,3 +265,16 @@ def test_simulate_takes_a_shipped_case_name(tmp_path, capsys):
     assert main(["simulate", "cmffc-critical", "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "cmffc-critical.csv").exists()
     assert "peak_force" in capsys.readouterr().out
+
+
+def test_a_substrate_makes_the_object_layered_and_bad_values_name_their_key():
+    spec = paper.scenario("cmffc-critical").replace(
+        {"object.substrate": {"depth": 5e-4, "stiffness": 1e5, "damping": 1e3}}
+    )
+    built = build(spec)
+    assert built.plane.layer_depth == 5e-4
+    assert built.plane.hardest == (1e5, 1e3)
+    with pytest.raises(ConfigError, match=r"object\.substrate\.depth"):
+        spec.replace({"object.substrate.depth": -1.0})
+    with pytest.raises(ConfigError, match=r"object\.substrate\.stiffnes"):
+        spec.replace({"object.substrate.stiffnes": 1e5})

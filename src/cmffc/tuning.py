@@ -364,7 +364,9 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
     its stiffness, Kf as the scenario gives it on the force axis and Kd = 0 (the force
     mode integrates, see :class:`~cmffc.control.adaptive.AdaptiveDamping`). The speed
     table holds, per stiffness, the approach speed whose impact peak is
-    :data:`ADAPTIVE_PEAK` × Fd, capped at the scenario's approach speed.
+    :data:`ADAPTIVE_PEAK` × Fd, capped at the scenario's approach speed. With
+    ``[controller.object_model]`` (the stiffest object to expect) the push into the object
+    is capped at that object's speed too.
     """
     c, sim = spec.controller, spec.simulation
     if spec.servo is None:
@@ -390,9 +392,11 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
 
     speeds = np.array([safe(float(k), float(k) * ratio) for k in _ADAPTIVE_GRID])
     estimator = ObjectEstimator(force_threshold=c.contact_threshold)
+    cap = safe(km0, bm0) if prior is not None else math.inf
     return AdaptiveDamping(axis, normal, _ADAPTIVE_GRID, table,
                            fastest_damping(base, "responsive"), speeds,
-                           safe(km0, bm0), kf * c.desired_force, estimator)  # fmt: skip
+                           safe(km0, bm0), kf * c.desired_force, estimator, c.desired_force,
+                           push_speed=cap)  # fmt: skip
 
 
 def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:

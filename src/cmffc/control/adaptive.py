@@ -5,8 +5,9 @@ position s and speed ṡ (Eq. 12): :math:`f = K_m s + B_m \dot s + c` (c absorbs
 surface position). :class:`ObjectEstimator` fits :math:`\theta = (c, K_m, B_m)` by recursive
 least squares with exponential forgetting. It only uses samples with a contact force above
 a threshold and with excitation: the tool has moved since the last update. Its estimates
-are kept within physical bounds, and a covariance reset follows a jump of the object
-(a coating worn through, say).
+are kept within physical bounds. When a converged fit mispredicts the force by more than
+:data:`CHANGE_ERROR` of it, the object has changed (a coating pressed through to the
+metal below): the covariance is reset and the fit starts again.
 
 :class:`AdaptiveDamping` runs the force axis without any model of the object:
 
@@ -17,12 +18,18 @@ are kept within physical bounds, and a covariance reset follows a jump of the ob
 * **Contact stops the approach at once**: the supervisor goes from approach to force
   mode at the first sample above the contact threshold (no compliance phase).
 * **In contact**, Bd is the fastest design of :func:`cmffc.tuning.responsive` at the
-  largest converged stiffness estimate so far (a prior's design until then). Bd rises at
+  largest converged stiffness estimate so far (a prior's design until then, and again
+  after the object changed). Bd rises at
   once and falls by at most :data:`DAMPING_FALL` per sample, so a new estimate never
   makes the command jump.
-* **Out of contact in force mode** (after a bounce), Bd = Kf·Fd / v: the tool seeks the
+* **Out of contact in force mode** (after a bounce: :data:`LOSS_SAMPLES` samples without
+  force), Bd = Kf·Fd / v: the tool seeks the
   object at the speed v whose impact peak is 1.2 Fd at the estimated stiffness (capped
   at the approach speed), so the second touch is gentle.
+* **A stiffer material below**: with ``[controller.object_model]`` (the stiffest object
+  the controller must expect) the force mode never pushes into the object faster than
+  that object's safe speed (:attr:`AdaptiveDamping.push_speed`), so that reaching the
+  metal under a soft coating is an impact of at most about 1.2 Fd.
 
 It never reads the true object. Measured in the contact benchmark (see docs/contact.md).
 """
@@ -36,11 +43,18 @@ import numpy as np
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["DAMPING_FALL", "AdaptiveDamping", "ObjectEstimator"]
+__all__ = ["CHANGE_ERROR", "DAMPING_FALL", "LOSS_SAMPLES", "AdaptiveDamping", "ObjectEstimator"]
 
 #: Largest fall of the force axis's Bd in one sample in contact (×0.5): a sudden fall
 #: would make the command jump (the model's rate is Kf·(F − Fd)/Bd), and the guard cut it.
 DAMPING_FALL = 0.5
+#: Samples in a row without contact force before the policy counts the contact as lost:
+#: a tool chattering on a hard surface reads zero at single samples between contacts, and
+#: seeking the surface at each of them would sustain the chatter.
+LOSS_SAMPLES = 3
+#: A converged fit whose prediction misses the measured force by more than this fraction
+#: of it means that the object changed.
+CHANGE_ERROR = 0.25
 #: Prior variances of (c [N²], Km [(N/m)²], Bm [(N·s/m)²]): uninformative over the bounds.
 _PRIOR_VARIANCE = (1e4, 1e14, 1e10)
 
@@ -85,6 +99,8 @@ class ObjectEstimator:
         self._last: float | None = None
         self._origin: float | None = None
         self.updates = 0
+        #: times the object was seen to change (each restarts the fit)
+        self.changes = 0
 
     @property
     def stiffness(self) -> float:
@@ -123,11 +139,12 @@ class ObjectEstimator:
         low, high = self.stiffness_bounds
         theta[1] = min(max(theta[1], low), high)
         theta[2] = min(max(theta[2], 0.0), self.damping_bound)
-        if self.updates >= self.settle and self.converged:
-            previous = self._history[-1]
-            if abs(theta[1] - previous) > 0.5 * previous:  # the object changed: start again
-                self._p = np.diag(_PRIOR_VARIANCE)
-                self._history = []
+        if self.converged and abs(error) > CHANGE_ERROR * force:
+            # the converged model mispredicts the force: the object changed (a coating
+            # pressed through to the metal below, say); forget it and fit again
+            self._p = np.diag(_PRIOR_VARIANCE)
+            self._history = []
+            self.changes += 1
         self.theta = theta
         self._history.append(float(theta[1]))
         self.updates += 1
@@ -152,6 +169,7 @@ class AdaptiveDamping:
             moves the tool towards the object at ``search_damping / Bd``, so out of
             contact Bd = ``search_damping`` / (re-approach speed). It is Kf·Fd.
         estimator: the object estimator.
+        desired_force: Fd [N].
     """
 
     axis: int
@@ -163,6 +181,7 @@ class AdaptiveDamping:
     prior_speed: float
     search_damping: float
     estimator: ObjectEstimator = field(default_factory=ObjectEstimator)
+    desired_force: float = 1.0
     law: str = "cmffc"
     floored: int = 0
     in_contact: bool = False
@@ -170,6 +189,13 @@ class AdaptiveDamping:
     design_stiffness: float = math.nan
     #: Bd on the force axis at the last sample [N·s/m] (NaN before the first)
     last_damping: float = math.nan
+    #: the estimator's count of object changes last seen
+    changes: int = 0
+    #: the fastest the force mode may push into the object in contact [m/s] (inf: no cap)
+    push_speed: float = math.inf
+    #: Kf·(Fd − f) at the last sample [N] (the force mode's push, Bd·Ẋ)
+    push: float = 0.0
+    _free: int = 0
 
     def reset(self) -> None:
         """Forget the object."""
@@ -178,12 +204,19 @@ class AdaptiveDamping:
         self.in_contact = False
         self.design_stiffness = math.nan
         self.last_damping = math.nan
+        self.changes = 0
+        self._free = 0
 
     def observe(self, position: np.ndarray, velocity: np.ndarray, wrench: np.ndarray) -> None:
         """Feed one sample: tool position [m], velocity [m/s], measured wrench [N; N·m]."""
         n = self.normal
         force = float(wrench[:3] @ n)  # the object pushes along its outward normal
-        self.in_contact = force > self.estimator.force_threshold
+        if force > self.estimator.force_threshold:
+            self.in_contact, self._free = True, 0
+        else:  # contact is lost only after LOSS_SAMPLES samples without force in a row
+            self._free += 1
+            self.in_contact = self.in_contact and self._free < LOSS_SAMPLES
+        self.push = self.search_damping * (1.0 - force / self.desired_force)
         self.estimator.update(-float(position @ n), -float(velocity @ n), force)
 
     def _table(self, table: np.ndarray, stiffness: float) -> float:
@@ -199,6 +232,16 @@ class AdaptiveDamping:
         """The speed at which the force mode seeks the object out of contact [m/s]."""
         e = self.estimator
         return self._table(self.speed_table, e.stiffness) if e.updates else self.prior_speed
+
+    def _push_cap(self) -> float:
+        """The push speed allowed now [m/s].
+
+        A stiffer material met at it adds at most the margin left to 1.2 Fd
+        (:attr:`push_speed` is the speed for the whole 1.2 Fd).
+        """
+        peak = 1.2 * self.desired_force
+        force = self.desired_force * (1.0 - self.push / self.search_damping)
+        return self.push_speed * max(0.1, (peak - force) / peak)
 
     def model_stiffness(self, stiffness: np.ndarray, selection: np.ndarray) -> np.ndarray:
         """Kd per axis: on the force axis S·Kd, so that the force mode integrates the error.
@@ -217,11 +260,15 @@ class AdaptiveDamping:
         del mx_diagonal, stiffness, force_gain
         out = damping.copy()
         e = self.estimator
+        if e.changes != self.changes:  # a new object: back to the prior until it converges
+            self.changes, self.design_stiffness = e.changes, math.nan
         if e.converged and not e.stiffness <= self.design_stiffness:  # NaN-safe maximum
             self.design_stiffness = e.stiffness
         known = math.isfinite(self.design_stiffness)
         if self.in_contact:
             wanted = self.design_damping(self.design_stiffness) if known else self.prior_damping
+            if selection[self.axis] < 1.0 and self.push > 0.0:
+                wanted = max(wanted, self.push / self._push_cap())
         elif selection[self.axis] < 1.0:  # force mode, no contact: seek it, slowly enough
             wanted = self.search_damping / self.reapproach_speed()
         else:
