@@ -110,3 +110,28 @@ def test_joint_space_cmffc_eq7_with_computed_torque_presses_with_the_desired_for
     assert set(result.mode) == {"approach", "compliance", "force"}
     assert result.force_x[-1] == pytest.approx(1.0, abs=0.03)
     assert summarise(result, 1.0).contact_losses == 0
+
+
+@pytest.mark.parametrize("max_speed", [0.25, 1.0])
+def test_the_switch_with_offset_transfer_is_bumpless_at_a_large_desired_force(max_speed):
+    # Fd = 20 N on the paper's press: the compliance offset is about -40 mm at the switch
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.desired_force": 20.0, "safety.max_speed": max_speed})  # fmt: skip
+    results = {}
+    for transfer in ("none", "offset"):
+        built = build(spec.replace({"controller.switch_transfer": transfer}))
+        r = built.run()
+        k = int(np.searchsorted(r.t, built.controller.supervisor.switch_start))
+        results[transfer] = (r, k)
+    r, k = results["offset"]
+    at_switch = r.contact_force[k]
+    assert at_switch == pytest.approx(16.0, rel=0.05)
+    # no dip: the force never falls below its value at the switch, and never overshoots much
+    assert r.contact_force[k:].min() >= at_switch * (1.0 - 1e-3)
+    s = r.summary()
+    assert s.contact_losses == 0
+    assert s.peak_force <= 1.05 * 20.0
+    assert abs(s.steady_state_error) <= 0.02 * 20.0
+    # the paper's switch (X kept) drops the force, the measured symptom this fixes
+    r0, k0 = results["none"]
+    assert r0.contact_force[k0:].min() < 0.5 * r0.contact_force[k0]

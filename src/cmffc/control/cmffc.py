@@ -190,6 +190,7 @@ class CartesianCmffc(_CmffcBase):
         ref = self.supervisor.approach(sample.t)
         self._differences = CommandDifferences(self.dt, ref.position, ref.rotation)
         self._offset = np.zeros(6)  # X(k-1) = x(k-1) - x_d(k-1), rotation as a vector
+        self._previous_offset = np.zeros(3)  # X(k-2), translation: for the rate at a switch
         self._desired = ref
 
     @property
@@ -216,7 +217,12 @@ class CartesianCmffc(_CmffcBase):
     def step(self, sample: Sample) -> Command:
         """The position command for one sample (Eqs. 6, 9, 10)."""
         wrench = reading(sample, "CartesianCmffc")
-        phase = self.supervisor.update(sample.t, wrench)
+        sup = self.supervisor
+        before = sup.mode
+        rate = (self._offset[:3] - self._previous_offset) / self.dt
+        phase = sup.update(sample.t, wrench, self._offset[:3], rate)
+        if sup.mode != before and sup.transferred is not None:  # the switch took X over
+            self._offset[:3] = np.where(sup.transferred, 0.0, self._offset[:3])
         damping = self._damping(phase, sample)
         u = self._model_input(phase, wrench)
         offset = compliance_step(self._offset, u, damping, self._model_stiffness(phase), self.dt)
@@ -224,6 +230,7 @@ class CartesianCmffc(_CmffcBase):
         position = desired.position + offset[:3]
         rotation = pin.exp3(offset[3:]) @ desired.rotation
         velocity, acceleration = self._differences(position, rotation)
+        self._previous_offset = self._offset[:3].copy()
         self._offset, self._desired = offset, desired
         return self._command(
             phase, damping, cartesian=CartesianReference(position, rotation, velocity, acceleration)

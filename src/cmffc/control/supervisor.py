@@ -19,6 +19,15 @@ the balanced position (T = 2·gap/speed, for which the quintic is monotone), cli
 [``min_switch_time``, ``max_switch_time``]; a fixed ``switch_time`` may be given instead,
 and ``switch_time = 0`` is the paper's instantaneous switch.
 
+In compliance mode the model's offset X ≈ −F/Kd grows with the force (−40 mm at 16 N with
+Kd = 400 N/m). The paper's switch keeps it and moves x_d from the approach to the balanced
+position; the two do not move together, and at large Fd the force drops at the switch
+(Fd = 20 N: from 16 N to 7.6 N). With ``transfer`` the switch takes X over on the force
+axes: x_d starts from the command itself (x_d + X, with its rate), X restarts from 0, and
+S on the force axes goes to 0 at once: the model's input changes from F to Kf(F − Fd),
+which changes the rate of X, not X, so the command stays continuous. (Blending S as well
+would rebuild the offset towards −F/Kd while S is still near 1.)
+
 With ``target = "rest"`` (the adaptive policy, which does not know the object) the
 desired position does not go to a balanced position computed from an object model: it
 comes to rest from the approach's motion over ``min_switch_time`` (or ``switch_time``),
@@ -87,6 +96,9 @@ class Supervisor:
         target: where the desired position goes in force mode: ``"balanced"`` (the
             paper's balanced position, from ``plane``'s stiffness) or ``"rest"`` (it
             comes to rest from the approach's motion; ``plane`` gives only the normal).
+        transfer: at the switch, take the compliance model's offset on the force axes into
+            the desired motion (the switch starts from the command), so that the model's
+            X starts from zero in force mode: bumpless at any Fd (see the module doc).
     """
 
     def __init__(
@@ -103,6 +115,7 @@ class Supervisor:
         min_switch_time: float = 0.02,
         max_switch_time: float = 0.5,
         target: str = "balanced",
+        transfer: bool = False,
     ) -> None:
         if not (np.isfinite(desired_force) and desired_force > 0):
             raise ConfigError(f"desired_force = {desired_force!r} N; it must be finite and > 0")
@@ -135,6 +148,7 @@ class Supervisor:
         self.min_switch_time = float(min_switch_time)
         self.max_switch_time = float(max_switch_time)
         self.target = target
+        self.transfer = transfer
         #: desired wrench on the tool (force; moment) [N; N·m]: Fd along the plane normal
         self.desired_wrench = np.zeros(6)
         self.desired_wrench[:3] = self.desired_force * plane.normal
@@ -151,27 +165,53 @@ class Supervisor:
         self._from: CartesianReference | None = None
         self._balanced = np.zeros(3)
         self._settled: Phase | None = None
+        #: the translation axes whose compliance offset the switch took over (3,), or None:
+        #: the controller sets its X to zero there
+        self.transferred: np.ndarray | None = None
 
     def contact_force(self, wrench: np.ndarray) -> float:
         """Measured contact-force magnitude along the plane normal [N]."""
         return float(wrench[:3] @ self.plane.normal)
 
-    def update(self, t: float, wrench: np.ndarray) -> Phase:
-        """Advance the mode with the measured wrench on the tool at time ``t`` [s]."""
+    def update(
+        self,
+        t: float,
+        wrench: np.ndarray,
+        offset: np.ndarray | None = None,
+        offset_rate: np.ndarray | None = None,
+    ) -> Phase:
+        """Advance the mode with the measured wrench on the tool at time ``t`` [s].
+
+        ``offset`` [m] and ``offset_rate`` [m/s] are the compliance model's translation
+        X = x − x_d and its rate (3,), given by a controller that lets the supervisor take
+        them over at the switch (``transfer``); see :attr:`transferred`.
+        """
         force = self.contact_force(wrench)
         if self.mode == APPROACH and force > self.contact_threshold:
             self.contact_time = t
             self.mode = COMPLIANCE
             if not self.compliance_phase:
-                self._enter_force(t)
+                self._enter_force(t, offset, offset_rate)
         elif self.mode == COMPLIANCE and force > self.switch_ratio * self.desired_force:
-            self._enter_force(t)
+            self._enter_force(t, offset, offset_rate)
         return self._phase(t)
 
-    def _enter_force(self, t: float) -> None:
+    def _enter_force(
+        self, t: float, offset: np.ndarray | None, offset_rate: np.ndarray | None
+    ) -> None:
         self.mode = FORCE
         self.switch_start = t
         ref = self.approach(t)
+        if self.transfer and offset is not None:
+            # the switch starts from the command, not from the approach: the compliance
+            # offset on the force axes becomes part of the desired motion
+            mask = self._force_mask[:3]
+            velocity = ref.velocity.copy()
+            rate = np.zeros(3) if offset_rate is None else offset_rate
+            velocity[:3] += np.where(mask, rate, 0.0)
+            ref = CartesianReference(ref.position + np.where(mask, offset, 0.0), ref.rotation,
+                                     velocity, ref.acceleration)  # fmt: skip
+            self.transferred = mask.copy()
         self._from = ref
         if self.target == "rest":
             self.transition_time = (self.min_switch_time if self.switch_time is None
@@ -197,7 +237,9 @@ class Supervisor:
             return Phase(self.mode, selection, self.approach(t))
         duration = self.transition_time
         r = (t - self.switch_start) / duration if duration > 0.0 else 1.0
-        selection[self._force_mask] = 1.0 - _smoothstep(r)
+        # with the offset taken over the command is continuous already: S goes to 0 at once
+        # (blending it would rebuild the offset, X -> -F/Kd, while S is still near 1)
+        selection[self._force_mask] = 0.0 if self.transferred is not None else 1.0 - _smoothstep(r)
         position, velocity, acceleration = _quintic_to_rest(
             start.position, start.velocity[:3], start.acceleration[:3], self._balanced,
             duration, r

@@ -158,6 +158,7 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supe
         switch_ratio=c.switch_ratio,
         switch_time=None if c.switch_time == "auto" else float(c.switch_time),
         target="rest" if c.damping_policy == "adaptive" else "balanced",
+        transfer=c.switch_transfer == "offset",
     )  # fmt: skip
 
 

@@ -165,6 +165,12 @@ class ControllerSpec(_Strict):
         "s",
         default="auto",
     )
+    switch_transfer: Literal["offset", "none"] = _key(
+        "offset: the switch starts from the command and takes the compliance offset X "
+        "over on the force axes (bumpless at any Fd); none: the paper's, X is kept and "
+        "x_d starts from the approach (the force drops at the switch when Fd is large)",
+        default="offset",
+    )
     damping_floor: Positive = _key("smallest critical damping used (raised and counted)",
                                    "N·s/m", default=1.0)  # fmt: skip
 
