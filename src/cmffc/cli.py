@@ -276,6 +276,26 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_identify_tool(args: argparse.Namespace) -> int:
+    import json
+
+    from cmffc.sensor import identify_tool, read_static_log
+
+    fit = identify_tool(*read_static_log(args.log))
+    if args.json:
+        print(json.dumps(fit.as_dict(), indent=2))
+        return 0
+    c, b = fit.tool.center_of_mass * 1e3, fit.bias
+    print(f"tool mass {fit.tool.mass:.4g} kg, centre of mass [{c[0]:.3g}, {c[1]:.3g}, "
+          f"{c[2]:.3g}] mm (sensor frame), from {fit.poses} rows")  # fmt: skip
+    print(f"bias force [{b[0]:.3g}, {b[1]:.3g}, {b[2]:.3g}] N, moment [{b[3]:.3g}, {b[4]:.3g}, "
+          f"{b[5]:.3g}] N m")  # fmt: skip
+    print(f"residual RMS {fit.force_residual:.3g} N, {fit.torque_residual:.3g} N m")
+    print(f"[sensor] tool_mass = {fit.tool.mass:.6g}, tool_center_of_mass = "
+          f"[{', '.join(f'{v:.6g}' for v in fit.tool.center_of_mass)}]")  # fmt: skip
+    return 0
+
+
 _MARKER = ".cmffc-output"
 
 
@@ -343,6 +363,13 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--workers", type=int, help="worker processes (default: the cores)")
     bench.add_argument("--force", action="store_true", help="write into a non-empty directory")
     bench.set_defaults(func=_cmd_benchmark)
+
+    ident = sub.add_parser(
+        "identify-tool", help="tool mass, centre of mass and sensor bias from a static log"
+    )
+    ident.add_argument("log", help="CSV with columns A, B, C [deg] and fx, fy, fz, tx, ty, tz")
+    ident.add_argument("--json", action="store_true", help="print the fit as JSON")
+    ident.set_defaults(func=_cmd_identify_tool)
 
     repro = sub.add_parser("reproduce", help="reproduce the paper's figures 4-9 and REPORT.md")
     repro.add_argument("--out", required=True, help="output directory")

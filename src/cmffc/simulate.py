@@ -43,6 +43,7 @@ _R2 = np.sqrt(0.5)
 MAX_JOINT_SPEED = 1000.0
 
 
+#: ``sensor(t, wrench)`` → the reading (or None); see :func:`simulate` for a posed sensor.
 Sensor = Callable[[float, np.ndarray], "np.ndarray | None"]
 
 
@@ -138,7 +139,7 @@ def simulate(
     servo: Servo | None = None,
     settings: Settings | None = None,
     name: str = "simulation",
-    sensor: Sensor | None = None,
+    sensor: Sensor | Any | None = None,
 ) -> SimulationResult:
     """Run the closed loop from rest at ``q0`` [rad] and log every sample.
 
@@ -151,8 +152,10 @@ def simulate(
         settings: timing; defaults to :class:`Settings`.
         name: a label stored in the result.
         sensor: what the controller reads instead of the true wrench, e.g. a faulty sensor
-            for tests: ``sensor(t, wrench)`` returns the reading, or None for a dropped one.
-            The log keeps the true contact force.
+            for tests: ``sensor(t, wrench)`` returns the reading, or None for a dropped one;
+            an object with ``read(t, wrench, pose)`` (and ``reset()``) is given the tool
+            pose too (:class:`cmffc.sensor.SensorPipeline`). The log keeps the true
+            contact force.
     """
     settings = settings or Settings()
     plant = Plant(robot, plane)
@@ -161,11 +164,18 @@ def simulate(
     result = SimulationResult.allocate(name, settings.samples, n, plane.normal)
     h_servo = settings.dt / settings.servo_substeps
     h = h_servo / settings.integration_substeps
+    posed = getattr(sensor, "read", None)
+    if posed is not None:
+        sensor.reset()  # type: ignore[union-attr]
     for k in range(settings.samples):
         t = k * settings.dt
         q, qd = y[:n].copy(), y[n:].copy()
         true = plant.wrench(q, qd)
-        sample = Sample(t, q, qd, true if sensor is None else sensor(t, true))
+        if posed is not None:
+            reading = posed(t, true, robot.pose(q))
+        else:
+            reading = true if sensor is None else sensor(t, true)
+        sample = Sample(t, q, qd, reading)
         if k == 0:
             controller.reset(sample)
         command = controller.step(sample)

@@ -55,8 +55,12 @@ LOSS_SAMPLES = 3
 #: A converged fit whose prediction misses the measured force by more than this fraction
 #: of it means that the object changed.
 CHANGE_ERROR = 0.25
-#: Prior variances of (c [N²], Km [(N/m)²], Bm [(N·s/m)²]): uninformative over the bounds.
-_PRIOR_VARIANCE = (1e4, 1e14, 1e10)
+#: Scales of the regressor: position in mm, speed in 10 mm/s.
+_S0, _V0 = 1e-3, 1e-2
+#: Prior variances of (c [N²], Km·s0 [N²], Bm·v0 [N²]): uninformative over the bounds
+#: (Km up to 1e8 N/m, Bm up to 1e6 N·s/m).
+_PRIOR_VARIANCE = (1e4, 1e10, 1e8)
+_PRIOR_DIAGONAL = np.array(_PRIOR_VARIANCE)
 
 
 @dataclass
@@ -104,13 +108,18 @@ class ObjectEstimator:
 
     @property
     def stiffness(self) -> float:
-        """The stiffness estimate Km [N/m] (NaN before the first update)."""
-        return float(self.theta[1]) if self.updates else math.nan
+        """The stiffness estimate Km [N/m], within the bounds (NaN before the first update)."""
+        if not self.updates:
+            return math.nan
+        low, high = self.stiffness_bounds
+        return min(max(float(self.theta[1]) / _S0, low), high)
 
     @property
     def damping(self) -> float:
-        """The viscosity estimate Bm [N·s/m] (NaN before the first update)."""
-        return float(self.theta[2]) if self.updates else math.nan
+        """The viscosity estimate Bm [N·s/m], within the bounds (NaN before the first update)."""
+        if not self.updates:
+            return math.nan
+        return min(max(float(self.theta[2]) / _V0, 0.0), self.damping_bound)
 
     @property
     def converged(self) -> bool:
@@ -130,15 +139,20 @@ class ObjectEstimator:
         if self._last is not None and abs(position - self._last) < self.min_motion:
             return  # no excitation: the regressor would not change
         self._last = position
-        x = np.array([1.0, position - self._origin, speed])
+        # scaled regressor (N, mm, 10 mm/s): the three columns are of one order of magnitude
+        x = np.array([1.0, (position - self._origin) / _S0, speed / _V0])
         px = self._p @ x
         gain = px / (self.forgetting + x @ px)
         error = force - x @ self.theta
         theta = self.theta + gain * error
-        self._p = (self._p - np.outer(gain, px)) / self.forgetting
-        low, high = self.stiffness_bounds
-        theta[1] = min(max(theta[1], low), high)
-        theta[2] = min(max(theta[2], 0.0), self.damping_bound)
+        p = self._p - np.outer(gain, px)
+        # forgetting inflates the covariance in directions the data no longer excite (a
+        # steady press); past the prior's variance that is wind-up: stop forgetting there
+        if np.all(np.diag(p) / self.forgetting <= _PRIOR_DIAGONAL):
+            p = p / self.forgetting
+        self._p = 0.5 * (p + p.T)
+        # the fit itself stays unconstrained (clipping it would make it inconsistent, and
+        # the intercept ran away so); the reported estimates are clipped to the bounds
         if self.converged and abs(error) > CHANGE_ERROR * force:
             # the converged model mispredicts the force: the object changed (a coating
             # pressed through to the metal below, say); forget it and fit again
@@ -146,7 +160,7 @@ class ObjectEstimator:
             self._history = []
             self.changes += 1
         self.theta = theta
-        self._history.append(float(theta[1]))
+        self._history.append(self.stiffness)
         self.updates += 1
 
 

@@ -19,6 +19,7 @@ from cmffc.results import SimulationResult
 from cmffc.robot import Robot
 from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
 from cmffc.scenario.schema import RobotSpec, SafetySpec, Scenario, ServoSpec, load
+from cmffc.sensor import Compensation, SensorPipeline, SimulatedSensor, ToolLoad
 from cmffc.servo import make_servo
 from cmffc.simulate import Servo, Settings, simulate
 from cmffc.trajectory import Approach414
@@ -40,6 +41,8 @@ class Built:
     approach: Approach414
     #: what a divergence of this run would most likely come from (see :mod:`cmffc.stability`)
     divergence_hint: str = ""
+    #: the F/T sensor and the controller's input stage (None: the true wrench)
+    sensor: SensorPipeline | None = None
 
     def run(self) -> SimulationResult:
         """Simulate the scenario.
@@ -52,6 +55,7 @@ class Built:
             return simulate(
                 self.robot, self.plane, self.controller, self.q0, servo=self.servo,
                 settings=self.settings, name=self.scenario.name or "scenario",
+                sensor=self.sensor,
             )  # fmt: skip
         except SimulationDiverged as e:
             raise SimulationDiverged(e.t, e.speed, self.divergence_hint) from e
@@ -146,7 +150,20 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     settings = Settings(sim.duration, sim.dt, sim.servo_substeps if servo else 1,
                         sim.integration_substeps)  # fmt: skip
     hint = check_numerics(scenario, robot, q0, plane, settings)
-    return Built(scenario, robot, plane, controller, servo, settings, q0, approach, hint)
+    return Built(scenario, robot, plane, controller, servo, settings, q0, approach, hint,
+                 _sensor(scenario))  # fmt: skip
+
+
+def _sensor(scenario: Scenario) -> SensorPipeline | None:
+    spec = scenario.sensor
+    if spec is None:
+        return None
+    tool = ToolLoad(spec.tool_mass, np.asarray(spec.tool_center_of_mass))
+    sensor = SimulatedSensor(tool, np.asarray(spec.bias), spec.noise, spec.torque_noise,
+                             spec.seed)  # fmt: skip
+    compensation = Compensation(tool if spec.gravity_compensation else None, None,
+                                spec.filter_cutoff, scenario.simulation.dt)  # fmt: skip
+    return SensorPipeline(sensor, compensation, spec.tare_samples)
 
 
 def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supervisor:

@@ -225,6 +225,41 @@ class SafetySpec(_Strict):
                                        "N", default=500.0)  # fmt: skip
 
 
+class SensorSpec(_Strict):
+    """The force/torque sensor between flange and tool (:mod:`cmffc.sensor`).
+
+    The simulated sensor reads, in the tool frame, the contact wrench plus the tool's
+    weight, a bias and noise; the controller's input stage takes them off again (as far as
+    it is told to) and filters. Without this section the controller reads the true wrench.
+    """
+
+    tool_mass: NonNegative = _key("mass of the tool below the sensor", "kg", default=0.0)
+    tool_center_of_mass: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
+        "the tool's centre of mass in the tool (sensor) frame", "m", default=[0.0, 0.0, 0.0]
+    )
+    bias: Annotated[list[Finite], Field(min_length=6, max_length=6)] = _key(
+        "the sensor's offset (force; moment)", "N; N·m", default=[0.0] * 6
+    )
+    noise: NonNegative = _key("RMS noise on each force axis", "N", default=0.0)
+    torque_noise: NonNegative = _key("RMS noise on each moment axis", "N·m", default=0.0)
+    seed: Annotated[int, Field(ge=0)] = _key("seed of the noise", default=0)
+    gravity_compensation: bool = _key(
+        "the controller subtracts the tool's weight for the current pose (tool_mass, "
+        "tool_center_of_mass as declared here, or as found by cmffc identify-tool)",
+        default=True,
+    )
+    tare_samples: Annotated[int, Field(ge=0)] = _key(
+        "readings at the start pose averaged to measure the bias before the approach "
+        "(the controller reads zero meanwhile); 0: no taring, the bias stays in",
+        default=10,
+    )
+    filter_cutoff: Positive | None = _key(
+        "cutoff of the controller's low-pass filter (2nd-order Butterworth); none: no filter",
+        "Hz",
+        default=None,
+    )
+
+
 class SimulationSpec(_Strict):
     """Timing: see :class:`cmffc.simulate.Settings`."""
 
@@ -250,6 +285,8 @@ class Scenario(_Strict):
                                    default=None)  # fmt: skip
     safety: SafetySpec | None = _key("the guard's settings; default: on for cmffc",
                                      default=None)  # fmt: skip
+    sensor: SensorSpec | None = _key("the F/T sensor and the controller's input stage; "
+                                     "default: the true wrench", default=None)  # fmt: skip
     simulation: SimulationSpec = SimulationSpec()
 
     def replace(self, changes: Mapping[str, Any], source: str = "replace()") -> Scenario:

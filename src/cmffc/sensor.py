@@ -1,0 +1,357 @@
+r"""The force/torque sensor between flange and tool, and what the controller does with it.
+
+A 6-axis sensor measures, in its own frame, everything that hangs below it: the contact
+wrench, the **weight of the tool**, a **bias** (offset drift) and **noise**. The
+controller wants the contact wrench alone, in the base frame, steady enough to feed the
+compliance model. Three pieces, each usable alone:
+
+* :class:`ToolLoad` — the tool's mass m [kg] and centre of mass c [m] (sensor frame). In
+  the sensor frame its weight is :math:`f_g = m R^T g` and its moment
+  :math:`\tau_g = c \times f_g`, with R the sensor's rotation in the base frame and
+  :math:`g = (0, 0, -9.80665)` m/s².
+* :class:`SimulatedSensor` — what a real sensor would read in the simulation: the true
+  contact wrench (base frame, at the tool point) expressed in the sensor frame, plus the
+  tool's weight, a bias and Gaussian noise (seeded).
+* :class:`Compensation` — the controller's side: subtract bias and the tool's weight for
+  the current pose, rotate to the base frame, and low-pass filter (a Butterworth filter of
+  :mod:`scipy.signal`, run sample by sample with its state kept).
+* :func:`identify_tool` — m, c and the bias by linear least squares from readings at
+  several static poses without contact (what ``cmffc identify-tool`` runs on a log), with
+  the residual. The force gives m and the force bias: :math:`f = m R^T g + b_f`; the
+  moment then gives m·c and the moment bias: :math:`\tau = -[R^T g]_\times (m c) + b_\tau`.
+
+Choice, stated: the sensor frame is the tool frame (the sensor's origin at the tool point,
+its axes the tool's), so the contact wrench needs no lever-arm transform. The tool's mass
+loads the sensor; the arm's dynamics do not carry it (the robot controller is told its
+load, as on a real arm).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from cmffc.exceptions import ConfigError
+
+__all__ = [
+    "GRAVITY",
+    "LOG_COLUMNS",
+    "Compensation",
+    "SensorPipeline",
+    "SimulatedSensor",
+    "ToolFit",
+    "ToolLoad",
+    "identify_tool",
+    "read_static_log",
+    "write_static_log",
+]
+
+#: Gravity in the base frame [m/s²] (base z up).
+GRAVITY = np.array([0.0, 0.0, -9.80665])
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _vector(value: npt.ArrayLike, size: int, name: str) -> np.ndarray:
+    out = np.asarray(value, dtype=float)
+    if out.shape != (size,) or not np.all(np.isfinite(out)):
+        raise ConfigError(f"{name} = {value!r}; it must be {size} finite numbers")
+    return out
+
+
+@dataclass(frozen=True)
+class ToolLoad:
+    """The tool below the sensor.
+
+    Attributes:
+        mass: m [kg], ≥ 0.
+        center_of_mass: c in the sensor frame [m], (3,).
+    """
+
+    mass: float
+    center_of_mass: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mass) and self.mass >= 0):
+            raise ConfigError(f"tool mass = {self.mass!r} kg; it must be finite and >= 0")
+        object.__setattr__(self, "center_of_mass",
+                           _vector(self.center_of_mass, 3, "tool center_of_mass [m]"))  # fmt: skip
+
+    def wrench(self, rotation: np.ndarray) -> np.ndarray:
+        """The tool's weight in the sensor frame [N; N·m] for a sensor rotated by ``rotation``."""
+        force = self.mass * (rotation.T @ GRAVITY)
+        return np.concatenate((force, np.cross(self.center_of_mass, force)))
+
+
+@dataclass
+class SimulatedSensor:
+    """A 6-axis sensor in the simulation: contact wrench, tool weight, bias, noise.
+
+    Args:
+        tool: the tool's load.
+        bias: offset added to every reading [N; N·m], (6,).
+        noise: RMS of the Gaussian noise on each force axis [N], ≥ 0.
+        torque_noise: RMS on each moment axis [N·m], ≥ 0.
+        seed: seed of the noise generator (the same seed gives the same readings).
+    """
+
+    tool: ToolLoad
+    bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    noise: float = 0.0
+    torque_noise: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.bias = _vector(self.bias, 6, "sensor bias [N; N m]")
+        for name in ("noise", "torque_noise"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"sensor {name} = {value!r}; it must be finite and >= 0")
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the noise sequence from the seed."""
+        self._rng = np.random.default_rng(self.seed)
+
+    def read(self, wrench: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """The reading in the sensor frame for a contact ``wrench`` (base frame) [N; N·m]."""
+        local = np.concatenate((rotation.T @ wrench[:3], rotation.T @ wrench[3:]))
+        noise = self._rng.standard_normal(6) * np.repeat([self.noise, self.torque_noise], 3)
+        out: np.ndarray = local + self.tool.wrench(rotation) + self.bias + noise
+        return out
+
+
+class Compensation:
+    """The controller's input stage: bias and tool weight off, base frame, low-pass.
+
+    Args:
+        tool: the tool's load as the controller knows it (identified or declared), or
+            None to leave the weight in (no gravity compensation).
+        bias: the sensor bias as known [N; N·m], (6,) (from :func:`identify_tool` or a
+            taring), subtracted.
+        cutoff: low-pass cutoff [Hz], or None for no filter; below the Nyquist frequency.
+        dt: sampling time [s] (needed with a cutoff).
+        order: the Butterworth filter's order.
+    """
+
+    def __init__(
+        self,
+        tool: ToolLoad | None,
+        bias: npt.ArrayLike | None = None,
+        cutoff: float | None = None,
+        dt: float | None = None,
+        order: int = 2,
+    ) -> None:
+        self.tool = tool
+        self.bias = np.zeros(6) if bias is None else _vector(bias, 6, "compensation bias")
+        self._sos: np.ndarray | None = None
+        if cutoff is not None:
+            if dt is None or not (math.isfinite(dt) and dt > 0):
+                raise ConfigError(f"dt = {dt!r} s; a filter needs the sampling time")
+            nyquist = 0.5 / dt
+            if not (math.isfinite(cutoff) and 0 < cutoff < nyquist):
+                raise ConfigError(f"sensor filter cutoff = {cutoff!r} Hz; it must be in "
+                                  f"(0, {nyquist:g}) Hz, below the Nyquist frequency at "
+                                  f"dt = {dt:g} s")  # fmt: skip
+            import scipy.signal
+
+            self._sos = scipy.signal.butter(order, cutoff, fs=1.0 / dt, output="sos")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filter's state (it restarts from the next reading)."""
+        self._state: np.ndarray | None = None
+
+    def __call__(self, reading: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """The contact wrench in the base frame [N; N·m] from a sensor-frame ``reading``."""
+        local = reading - self.bias
+        if self.tool is not None:
+            local = local - self.tool.wrench(rotation)
+        base = np.concatenate((rotation @ local[:3], rotation @ local[3:]))
+        if self._sos is None:
+            return base
+        import scipy.signal
+
+        if self._state is None:  # start at rest on the first reading: no start-up transient
+            self._state = scipy.signal.sosfilt_zi(self._sos)[:, :, None] * base[None, None, :]
+        out, self._state = scipy.signal.sosfilt(self._sos, base[None, :], axis=0, zi=self._state)
+        result: np.ndarray = out[0]
+        return result
+
+
+@dataclass(frozen=True)
+class ToolFit:
+    """The result of :func:`identify_tool`.
+
+    Attributes:
+        tool: the identified mass [kg] and centre of mass [m].
+        bias: the identified sensor bias [N; N·m], (6,).
+        force_residual: RMS of the force fit's residual [N].
+        torque_residual: RMS of the moment fit's residual [N·m].
+        poses: the number of poses used.
+    """
+
+    tool: ToolLoad
+    bias: np.ndarray
+    force_residual: float
+    torque_residual: float
+    poses: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain numbers, for JSON."""
+        return {
+            "mass": self.tool.mass,
+            "center_of_mass": self.tool.center_of_mass.tolist(),
+            "bias": self.bias.tolist(),
+            "force_residual": self.force_residual,
+            "torque_residual": self.torque_residual,
+            "poses": self.poses,
+        }
+
+
+def identify_tool(rotations: npt.ArrayLike, readings: npt.ArrayLike) -> ToolFit:
+    """Tool mass, centre of mass and sensor bias from static, contact-free readings.
+
+    Args:
+        rotations: the sensor's rotation in the base frame at each pose, (N, 3, 3).
+        readings: the sensor's readings there [N; N·m], (N, 6) (average a few samples per
+            pose to lower the noise).
+
+    Raises:
+        ConfigError: fewer than 3 poses, or poses that do not excite the fit (the gravity
+            direction in the sensor frame must change between them).
+    """
+    r = np.asarray(rotations, dtype=float)
+    w = np.asarray(readings, dtype=float)
+    if r.ndim != 3 or r.shape[1:] != (3, 3) or w.shape != (len(r), 6):
+        raise ConfigError(f"identify_tool: rotations {r.shape} and readings {w.shape}; "
+                          "give (N, 3, 3) and (N, 6)")  # fmt: skip
+    if len(r) < 3:
+        raise ConfigError(f"identify_tool: {len(r)} poses; at least 3 are needed (10 advised)")
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(w))):
+        raise ConfigError("identify_tool: the log holds non-finite values")
+    local_g = np.einsum("nji,j->ni", r, GRAVITY)  # R^T g per pose
+    eye = np.eye(3)
+    # forces: f = m R^T g + b_f
+    a_f = np.vstack([np.column_stack([g, eye]) for g in local_g])
+    if np.linalg.matrix_rank(a_f) < 4:
+        raise ConfigError(
+            "identify_tool: the poses all hold the tool the same way up; turn the sensor "
+            "between poses so that gravity changes direction in it"
+        )
+    x_f, *_ = np.linalg.lstsq(a_f, w[:, :3].reshape(-1), rcond=None)
+    mass, bias_f = float(x_f[0]), x_f[1:]
+    # moments: tau = c x (m R^T g) + b_t = -[R^T g]x (m c) + b_t
+    a_t = np.vstack([np.column_stack([-_skew(g), eye]) for g in local_g])
+    if np.linalg.matrix_rank(a_t) < 6:
+        raise ConfigError("identify_tool: the poses do not determine the centre of mass; "
+                          "use poses that turn the sensor about at least two axes")  # fmt: skip
+    x_t, *_ = np.linalg.lstsq(a_t, w[:, 3:].reshape(-1), rcond=None)
+    mc, bias_t = x_t[:3], x_t[3:]
+    if not mass > 1e-9:
+        raise ConfigError(f"identify_tool: the fitted mass is {mass:.3g} kg; is a tool mounted?")
+    residual_f = float(np.sqrt(np.mean((a_f @ x_f - w[:, :3].reshape(-1)) ** 2)))
+    residual_t = float(np.sqrt(np.mean((a_t @ x_t - w[:, 3:].reshape(-1)) ** 2)))
+    return ToolFit(ToolLoad(mass, mc / mass), np.concatenate((bias_f, bias_t)), residual_f,
+                   residual_t, len(r))  # fmt: skip
+
+
+class SensorPipeline:
+    """The simulated sensor and the controller's compensation, as one simulation hook.
+
+    :func:`cmffc.simulate.simulate` calls :meth:`read` each sample with the true contact
+    wrench and the tool pose; the controller gets the compensated, filtered contact wrench
+    in the base frame. With ``tare_samples`` > 0 the first readings (the arm at its start,
+    far from the object) measure the bias: the controller reads zero meanwhile, then the
+    mean of (reading − known tool weight) is subtracted from every later reading.
+
+    Args:
+        sensor: the simulated sensor.
+        compensation: the controller's input stage (its ``bias`` is replaced by the tare).
+        tare_samples: readings averaged for the tare, ≥ 0 (0: no tare; the bias the
+            compensation was given is used).
+    """
+
+    def __init__(self, sensor: SimulatedSensor, compensation: Compensation,
+                 tare_samples: int = 0) -> None:  # fmt: skip
+        if not (isinstance(tare_samples, int) and tare_samples >= 0):
+            raise ConfigError(f"tare_samples = {tare_samples!r}; it must be a whole number >= 0")
+        self.sensor, self.compensation, self.tare_samples = sensor, compensation, tare_samples
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again: new noise sequence, tare and filter state."""
+        self.sensor.reset()
+        self.compensation.reset()
+        self._tare: list[np.ndarray] = []
+
+    def read(self, t: float, wrench: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """The controller's contact wrench [N; N·m] (base frame) at time ``t`` [s]."""
+        del t
+        rotation = pose[:3, :3]
+        reading = self.sensor.read(wrench, rotation)
+        if len(self._tare) < self.tare_samples:
+            tool = self.compensation.tool
+            self._tare.append(reading - (tool.wrench(rotation) if tool is not None else 0.0))
+            if len(self._tare) == self.tare_samples:
+                self.compensation.bias = np.mean(self._tare, axis=0)
+            return np.zeros(6)
+        return self.compensation(reading, rotation)
+
+
+#: The columns of a static log for :func:`read_static_log`: the sensor's orientation as
+#: KUKA's A, B, C [deg] (R = Rz(A) Ry(B) Rx(C), as RSI reports it) and the raw reading.
+LOG_COLUMNS = ("A", "B", "C", "fx", "fy", "fz", "tx", "ty", "tz")
+
+
+def read_static_log(path: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (N, 3, 3) and readings (N, 6) from a CSV log with :data:`LOG_COLUMNS`.
+
+    Several rows per pose are fine (they average in the fit). Other columns are ignored.
+
+    Raises:
+        ConfigError: a column is missing or a value is not a number (naming the row).
+    """
+    import csv
+    from pathlib import Path
+
+    from cmffc.rsi.protocol import abc_to_rotation
+
+    with Path(path).open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ConfigError(f"{path}: the log has no rows")
+    missing = [c for c in LOG_COLUMNS if c not in rows[0]]
+    if missing:
+        raise ConfigError(f"{path}: the log lacks the columns {', '.join(missing)}; it needs "
+                          f"{', '.join(LOG_COLUMNS)}")  # fmt: skip
+    values = np.empty((len(rows), len(LOG_COLUMNS)))
+    for i, row in enumerate(rows):
+        for j, column in enumerate(LOG_COLUMNS):
+            try:
+                values[i, j] = float(row[column])
+            except (TypeError, ValueError):
+                raise ConfigError(f"{path}: row {i + 2}, column {column} = {row[column]!r} is "
+                                  "not a number") from None  # fmt: skip
+    rotations = np.array([abc_to_rotation(*v[:3]) for v in values])
+    return rotations, values[:, 3:]
+
+
+def write_static_log(path: Any, rotations: npt.ArrayLike, readings: npt.ArrayLike) -> None:
+    """Write rotations and readings as a log that :func:`read_static_log` reads."""
+    import csv
+    from pathlib import Path
+
+    from cmffc.rsi.protocol import rotation_to_abc
+
+    with Path(path).open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(LOG_COLUMNS)
+        for r, w in zip(np.asarray(rotations), np.asarray(readings), strict=True):
+            writer.writerow([*(f"{a:.6f}" for a in rotation_to_abc(r)), *(f"{v:.6g}" for v in w)])
