@@ -37,6 +37,7 @@ nav:
   - Parameter studies: studies.md
   - Contact on any object: contact.md
   - The robot model: robot.md
+  - The force/torque sensor: sensor.md
   - Safety: safety.md
   - KUKA RSI on a real robot: rsi.md
   - Examples: examples.md
@@ -50,4 +51,5 @@ nav:
       - Results and analysis: reference/results.md
       - Parameter studies: reference/sweep.md
       - Contact analysis and tuning: reference/contact.md
+      - Force/torque sensor: reference/sensor.md
       - RSI: reference/rsi.md

@@ -28,19 +28,28 @@ def _load_robot(name: str, tool_frame: str | None, friction: bool) -> Robot:
         from cmffc.robots import puma560
 
         return puma560(friction=friction)
+    from cmffc.robots.named import ARMS, named_robot
+
+    if name in ARMS:
+        return named_robot(name)
     if name.endswith(".urdf"):
         if tool_frame is None:
             raise ConfigError(f"--tool-frame is required with a URDF file ({name})")
         return Robot.from_urdf(name, tool_frame)
-    raise ConfigError(f"unknown robot {name!r}; use 'puma560' or a path to a .urdf file")
+    raise ConfigError(f"unknown robot {name!r}; use 'puma560', {', '.join(map(repr, ARMS))} "
+                      "or a path to a .urdf file")  # fmt: skip
 
 
 def _parse_angles(text: str | None, robot: Robot) -> np.ndarray:
     if text is None:
+        from cmffc.robots.named import ARMS, start_pose
+
         if robot.name == "PUMA560":
             from cmffc.robots.puma560 import QN
 
             return np.array(QN)
+        if robot.name in ARMS:
+            return start_pose(robot.name)
         middle: np.ndarray = 0.5 * (robot.lower_limits + robot.upper_limits)
         return middle
     try:

@@ -18,6 +18,7 @@ throughout cmffc:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -163,6 +164,7 @@ class Robot:
         tool: npt.ArrayLike | None = None,
         friction: JointFriction | None = None,
         singular_value_threshold: float = 1e-4,
+        locked_joints: Sequence[str] = (),
     ) -> Robot:
         """Build a robot from a URDF file.
 
@@ -172,9 +174,12 @@ class Robot:
             tool: optional 4×4 transform [m] of the tool point in ``tool_frame``.
             friction: optional joint friction.
             singular_value_threshold: see :class:`Robot`.
+            locked_joints: joints removed from the model, held at zero (a gripper's
+                fingers), so that the arm has only the joints the controller moves.
 
         Raises:
-            ModelError: the file cannot be read or parsed, or has no frame ``tool_frame``.
+            ModelError: the file cannot be read or parsed, has no frame ``tool_frame``,
+                or no joint of a name in ``locked_joints`` (the joints are listed).
         """
         path = Path(path)
         if not path.is_file():
@@ -183,6 +188,14 @@ class Robot:
             model = pin.buildModelFromUrdf(str(path))
         except (RuntimeError, ValueError) as e:
             raise ModelError(f"cannot build a model from URDF {str(path)!r}: {e}") from e
+        if locked_joints:
+            names = [model.names[i] for i in range(1, model.njoints)]
+            unknown = [j for j in locked_joints if j not in names]
+            if unknown:
+                raise ModelError(f"no joint {unknown[0]!r} to lock in {str(path)!r}; joints: "
+                                 f"{names}")  # fmt: skip
+            ids = [model.getJointId(j) for j in locked_joints]
+            model = pin.buildReducedModel(model, ids, pin.neutral(model))
         return cls(
             model,
             tool_frame,

@@ -29,16 +29,39 @@ class ResolvedAcceleration:
     With an exact model each Cartesian axis follows :math:`\ddot e + K_v\dot e + K_p e = 0`
     (plus the external wrench filtered through :math:`M_x^{-1}`).
 
+    A redundant arm (n > 6) uses the dynamically consistent generalised inverse
+    :math:`\bar J = M^{-1}J^T M_x` for :math:`J^{-1}` and adds a posture torque in the
+    null space, :math:`(I - J^T\bar J^T) M\{K_{pn}(q_r - q) - K_{vn}\dot q\}`, which
+    holds the elbow near ``posture`` without any effect on the tool's motion
+    (:math:`J M^{-1}(I - J^T\bar J^T) = 0`).
+
     Args:
         robot: the arm.
         kp: position gains per Cartesian axis [1/s²], (6,) or scalar, > 0.
         kv: velocity gains per axis [1/s], (6,) or scalar, > 0.
+        posture: joint angles the null space is held near [rad], (n,) (redundant arms;
+            default: the first measured pose).
+        posture_kp: the posture's stiffness [1/s²], > 0 (default: the mean of ``kp``/4).
+        posture_kv: its damping [1/s], > 0 (default: critical for ``posture_kp``).
     """
 
-    def __init__(self, robot: Robot, kp: npt.ArrayLike, kv: npt.ArrayLike) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        kp: npt.ArrayLike,
+        kv: npt.ArrayLike,
+        posture: npt.ArrayLike | None = None,
+        posture_kp: float | None = None,
+        posture_kv: float | None = None,
+    ) -> None:
         self.robot = robot
         self.kp = positive_gains(kp, 6, "servo kp")
         self.kv = positive_gains(kv, 6, "servo kv")
+        self.posture = None if posture is None else np.asarray(posture, dtype=float).copy()
+        pkp = float(np.mean(self.kp)) / 4.0 if posture_kp is None else float(posture_kp)
+        pkv = 2.0 * np.sqrt(pkp) if posture_kv is None else float(posture_kv)
+        self.posture_kp = float(positive_gains(pkp, 1, "servo posture_kp")[0])
+        self.posture_kv = float(positive_gains(pkv, 1, "servo posture_kv")[0])
 
     def torque(self, ref: CartesianReference, state: RobotState) -> np.ndarray:
         """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
@@ -46,6 +69,13 @@ class ResolvedAcceleration:
         acc = ref.acceleration + self.kv * (ref.velocity - state.velocity) + self.kp * err
         acc -= state.jacobian_dot_qdot
         tau: np.ndarray = state.inertia @ (state.jacobian_inverse @ acc)
+        if state.q.size > 6:  # the null space of a redundant arm: hold the posture
+            if self.posture is None:
+                self.posture = state.q.copy()
+            wanted = state.inertia @ (self.posture_kp * (self.posture - state.q)
+                                      - self.posture_kv * state.qd)  # fmt: skip
+            j, j_bar = state.jacobian, state.jacobian_inverse
+            tau += wanted - j.T @ (j_bar.T @ wanted)
         tau += state.coriolis
         tau += state.gravity
         return tau

@@ -148,18 +148,26 @@ class RobotState:
 
     @property
     def jacobian_inverse(self) -> np.ndarray:
-        """:math:`J^{-1}`, n×6 (square Jacobians only).
+        r""":math:`J^{-1}`, n×6, or for a redundant arm its dynamically consistent analogue.
+
+        For n > 6 joints it is :math:`\bar J = M^{-1} J^T M_x` (with :math:`J \bar J = I`;
+        it is :math:`J^{-1}` when J is square).
 
         Raises:
             SingularityError: the pose is too near a singularity.
-            ModelError: the arm does not have six joints.
+            ModelError: the arm has fewer than six joints.
         """
         if self._jacobian_inverse is None:
-            if self.jacobian.shape[0] != self.jacobian.shape[1]:
-                raise ModelError(f"J^-1 needs a 6-joint arm; this one has {self.q.size}")
-            self._jacobian_inverse = _checked_inverse(
-                self.jacobian, self.q, self.singular_value_threshold
-            )
+            rows, n = self.jacobian.shape
+            if n < rows:
+                raise ModelError(f"the tool's six axes need at least 6 joints; this arm has {n}")
+            if n == rows:
+                self._jacobian_inverse = _checked_inverse(
+                    self.jacobian, self.q, self.singular_value_threshold
+                )
+            else:
+                mobility = np.linalg.solve(self.inertia, self.jacobian.T)  # M^-1 J^T
+                self._jacobian_inverse = mobility @ self.cartesian_inertia
         return self._jacobian_inverse
 
     @property

@@ -400,9 +400,10 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
 
 
 def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:
-    """The scenario's start pose [rad]."""
-    q0: np.ndarray = np.radians(np.asarray(spec.robot.q0_deg, dtype=float))[: robot.n]
-    return q0
+    """The scenario's start pose [rad] (a named arm's own if ``q0_deg`` is omitted)."""
+    from cmffc.scenario.build import _start_pose
+
+    return _start_pose(spec.robot, robot)
 
 
 def tune(built: Built, max_peak: float | None = None, folder: Any = None) -> Tuning:

@@ -62,25 +62,42 @@ class Built:
 
 
 def _robot(spec: RobotSpec, folder: Path) -> Robot:
+    from cmffc.robots.named import ARMS, named_robot
+
     if spec.model == "puma560":
         from cmffc.robots import puma560
 
         return puma560(friction=spec.friction)
-    if spec.tool_frame is None:
-        raise ConfigError("robot.tool_frame is required with a URDF robot.model")
     if spec.friction:
         raise ConfigError("robot.friction is only known for the built-in puma560")
-    return Robot.from_urdf(folder / spec.model, spec.tool_frame)
+    if spec.model in ARMS:
+        if spec.tool_frame is not None or spec.locked_joints:
+            raise ConfigError(
+                f"robot.model = {spec.model!r} is a named arm with its own tool_frame and "
+                "locked_joints; give a URDF path to change them"
+            )
+        return named_robot(spec.model)
+    if spec.tool_frame is None:
+        raise ConfigError("robot.tool_frame is required with a URDF robot.model")
+    return Robot.from_urdf(folder / spec.model, spec.tool_frame,
+                           locked_joints=tuple(spec.locked_joints))  # fmt: skip
 
 
 def _start_pose(spec: RobotSpec, robot: Robot) -> np.ndarray:
-    if len(spec.q0_deg) != robot.n:
-        raise ConfigError(f"robot.q0_deg has {len(spec.q0_deg)} angles for a {robot.n}-joint arm")
-    q0 = np.radians(spec.q0_deg)
+    degrees = spec.q0_deg
+    if degrees is None:
+        from cmffc.robots.named import ARMS
+
+        if spec.model not in ARMS:
+            raise ConfigError("robot.q0_deg is required (only a named arm has a start pose)")
+        degrees = list(ARMS[spec.model].start_deg)
+    if len(degrees) != robot.n:
+        raise ConfigError(f"robot.q0_deg has {len(degrees)} angles for a {robot.n}-joint arm")
+    q0 = np.radians(degrees)
     lo, hi = robot.lower_limits, robot.upper_limits
     for i in np.flatnonzero((q0 < lo) | (q0 > hi)):
         raise ConfigError(
-            f"robot.q0_deg[{i}] = {spec.q0_deg[i]} deg is outside joint {i + 1}'s limits "
+            f"robot.q0_deg[{i}] = {degrees[i]} deg is outside joint {i + 1}'s limits "
             f"[{np.degrees(lo[i]):.1f}, {np.degrees(hi[i]):.1f}] deg"
         )
     return q0

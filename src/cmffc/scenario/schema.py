@@ -60,13 +60,22 @@ class RobotSpec(_Strict):
     """The arm and its start pose."""
 
     model: str = _key(
-        '"puma560", or a URDF file (relative to the scenario file)', default="puma560"
+        '"puma560", a named arm of example-robot-data ("ur5", "panda"; extra cmffc[robots]), '
+        "or a URDF file (relative to the scenario file)",
+        default="puma560",
     )
     tool_frame: str | None = _key("the URDF frame carrying the tool (URDF models only)",
                                   default=None)  # fmt: skip
     friction: bool = _key("add the toolbox's joint friction (puma560 only)", default=False)
-    q0_deg: Annotated[list[Finite], Field(min_length=1)] = _key(
-        "start joint angles, one per joint, within the joint limits", "deg"
+    q0_deg: Annotated[list[Finite], Field(min_length=1)] | None = _key(
+        "start joint angles, one per joint, within the joint limits (a named arm's own "
+        "start pose if omitted)",
+        "deg",
+        default=None,
+    )
+    locked_joints: list[str] = _key(
+        "URDF joints held at zero and removed from the model (a gripper's fingers)",
+        default=[],
     )
 
 
