@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 from pathlib import Path
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -64,6 +64,21 @@ def _pin(cpu: int | None) -> None:
         raise ConfigError(f"--cpu {cpu}: cannot run on that core ({e})") from e
 
 
+def _compensation(built: Any, cycle: float) -> Any:
+    """The scenario's [sensor] input stage (tool weight, filter) for a real sensor's stream.
+
+    The bias is not taken from the scenario: a real sensor is biased (tared) on the robot.
+    """
+    from cmffc.sensor import Compensation, ToolLoad
+
+    spec = built.scenario.sensor
+    if spec is None:
+        return Compensation(None)
+    tool = ToolLoad(spec.tool_mass, np.asarray(spec.tool_center_of_mass))
+    return Compensation(tool if spec.gravity_compensation else None, None, spec.filter_cutoff,
+                        cycle)  # fmt: skip
+
+
 def _cmd_rsi(args: argparse.Namespace) -> int:
     from cmffc.rsi.client import ClientSettings, RsiClient, RsiCycle
     from cmffc.rsi.config import load_config
@@ -80,8 +95,16 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
         force = TagForce(config, args.force_tag, args.force_frame)
     elif args.force_source.startswith("udp:"):
         force = UdpForce(parse_address(args.force_source[4:], "--force-source udp:"))
+    elif args.force_source.startswith("netft:"):
+        from cmffc.rsi.netft import RDT_PORT, NetFtForce
+
+        text = args.force_source[6:]
+        text = text if ":" in text else f"{text}:{RDT_PORT}"
+        force = NetFtForce(parse_address(text, "--force-source netft:"),
+                           _compensation(built, cycle), sign=args.force_sign)  # fmt: skip
     else:
-        raise ConfigError(f"--force-source {args.force_source!r}; use 'tag' or 'udp:HOST:PORT'")
+        raise ConfigError(f"--force-source {args.force_source!r}; use 'tag', 'udp:HOST:PORT' or "
+                          "'netft:HOST[:PORT]'")  # fmt: skip
     settings = ClientSettings(cycle, args.mode, _limits(args, cycle), wait_first=args.wait,
                               stop_after=args.stop_after, lockstep=args.lockstep)  # fmt: skip
     logic = RsiCycle(built.controller, built.robot, built.q0, config, settings, force,
@@ -172,7 +195,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     rsi.add_argument("scenario", help="scenario file, or a shipped case name")
     _common(rsi)
     rsi.add_argument("--listen", help="HOST:PORT to listen on (default: the config's)")
-    rsi.add_argument("--force-source", default="tag", help="'tag' or 'udp:HOST:PORT'")
+    rsi.add_argument("--force-source", default="tag",
+                     help="'tag', 'udp:HOST:PORT', or 'netft:HOST[:PORT]' (an ATI Net F/T's RDT "
+                          "stream, compensated as the scenario's [sensor] says)")  # fmt: skip
+    rsi.add_argument("--force-sign", type=float, default=1.0,
+                     help="-1 if the sensor reports the force on the object (Net F/T)")  # fmt: skip
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
     rsi.add_argument("--force-frame", default="base", help="'base' or 'tool'")
     rsi.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
