@@ -11,7 +11,7 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 from cmffc.results import SimulationResult
 
-__all__ = ["Summary", "summarise"]
+__all__ = ["PathSummary", "Summary", "summarise", "summarise_path"]
 
 
 @dataclass(frozen=True)
@@ -100,3 +100,62 @@ def summarise(result: SimulationResult, desired_force: float | None = None) -> S
         damping_min=float(np.min(damping)),
         damping_max=float(np.max(damping)),
     )
+
+
+@dataclass(frozen=True)
+class PathSummary:
+    """How well a stroke along the surface went (samples of the stroke, dwell excluded).
+
+    Attributes:
+        force_rms_error: RMS of (contact force − Fd) along the normal [N].
+        force_max_error: largest |contact force − Fd| [N].
+        contact_losses: times the force fell to zero during the stroke.
+        path_error_rms: RMS of the tool point's distance from the desired path point,
+            in the surface's plane [m].
+        tool_angle_error_max_deg: largest angle between the tool's z axis and the
+            direction into the surface [deg].
+        samples: samples in the stroke.
+    """
+
+    force_rms_error: float
+    force_max_error: float
+    contact_losses: int
+    path_error_rms: float
+    tool_angle_error_max_deg: float
+    samples: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields as a dict of plain numbers."""
+        return asdict(self)
+
+
+def summarise_path(result: SimulationResult, built: Any) -> PathSummary:
+    """The stroke's metrics of a run of ``built`` (a scenario with a ``[path]``).
+
+    Raises:
+        ConfigError: the scenario has no path, or the stroke never started.
+    """
+    supervisor: Any = getattr(built.controller, "supervisor", None)
+    path = getattr(supervisor, "path", None)
+    if supervisor is None or path is None:
+        raise ConfigError("summarise_path: the scenario has no [path]")
+    start = supervisor.path_start
+    inside = (result.t >= start) & (result.t <= start + path.duration)
+    if not np.any(inside):
+        raise ConfigError("summarise_path: the stroke never started (the force mode did not "
+                          "settle before the run ended; lengthen simulation.duration)")  # fmt: skip
+    fd = result.desired_force
+    force = result.contact_force[inside]
+    error = force - fd
+    n = result.normal
+    offset = result.position[inside] - result.desired_position[inside]
+    tangential = offset - np.outer(offset @ n, n)
+    axes = np.array([built.robot.pose(q)[:3, 2] for q in result.q[inside]])
+    angles = np.degrees(np.arccos(np.clip(axes @ -n, -1.0, 1.0)))
+    touching = force > 0.0
+    losses = int(np.sum(touching[:-1] & ~touching[1:]))
+    return PathSummary(
+        float(np.sqrt(np.mean(error**2))), float(np.max(np.abs(error))), losses,
+        float(np.sqrt(np.mean(np.sum(tangential**2, axis=1)))), float(np.max(angles)),
+        int(np.sum(inside)),
+    )  # fmt: skip

@@ -122,18 +122,24 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     _check_out(out, args.force)
-    if args.file in paper.CASES and not Path(args.file).exists():
+    if args.file in paper.SHIPPED and not Path(args.file).exists():
         spec, folder = paper.scenario(args.file), Path.cwd()  # a shipped name works too
     else:
         spec, folder = load(args.file)
     name = spec.name or Path(args.file).stem
-    result = build(spec, folder).run()
+    built = build(spec, folder)
+    result = built.run()
     with staging(out) as tmp:
         result.to_csv(tmp / f"{name}.csv")
         save_figure(result.plot(), tmp / f"{name}.png")
     summary = summarise(result)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
+    if spec.path is not None:
+        from cmffc.analysis import summarise_path
+
+        for key, value in summarise_path(result, built).as_dict().items():
+            print(f"{key:24s} {value}")
     diagnostics = result.diagnostics
     for kind, count in diagnostics.safety_counts.items():
         if count:
@@ -193,7 +199,7 @@ def _built_scenario(text: str) -> Any:
     from cmffc import paper
     from cmffc.scenario import build, load
 
-    if text in paper.CASES:
+    if text in paper.SHIPPED:
         return build(paper.scenario(text), Path.cwd()), Path.cwd()
     spec, folder = load(text)
     return build(spec, folder), folder

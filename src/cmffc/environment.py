@@ -14,6 +14,7 @@ separates). The contact-force magnitude reported to users is that max(...) ≥ 0
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,10 @@ class Plane:
         layer_depth: the top layer's thickness t [m], > 0; None: one material.
         inner_stiffness: the substrate's :math:`K_2` [N/m], > 0 (with ``layer_depth``).
         inner_damping: the substrate's :math:`B_2` [N·s/m], ≥ 0 (with ``layer_depth``).
+        friction: Coulomb's μ ≥ 0 between tool and surface. The tangential force is
+            :math:`-\mu f_n\, v_t/\sqrt{|v_t|^2 + v_s^2}`: Coulomb's law, regularised
+            below the slip speed :math:`v_s` (so that it is smooth at zero slip).
+        slip_speed: :math:`v_s` [m/s], > 0.
     """
 
     point: np.ndarray
@@ -51,6 +56,8 @@ class Plane:
     layer_depth: float | None
     inner_stiffness: float
     inner_damping: float
+    friction: float
+    slip_speed: float
     _normal: tuple[float, float, float] = field(init=False, repr=False, compare=False)
     _level: float = field(init=False, repr=False, compare=False)
 
@@ -63,6 +70,8 @@ class Plane:
         layer_depth: float | None = None,
         inner_stiffness: float | None = None,
         inner_damping: float | None = None,
+        friction: float = 0.0,
+        slip_speed: float = 1e-3,
     ) -> None:
         p = np.asarray(point, dtype=float)
         n = np.asarray(normal, dtype=float)
@@ -86,6 +95,12 @@ class Plane:
             if inner_damping is None or not (np.isfinite(inner_damping) and inner_damping >= 0):
                 raise ConfigError(f"object inner damping = {inner_damping!r} N s/m; a layered "
                                   "object needs one, finite and >= 0")  # fmt: skip
+        if not (np.isfinite(friction) and friction >= 0):
+            raise ConfigError(f"object friction = {friction!r}; it must be finite and >= 0")
+        if not (np.isfinite(slip_speed) and slip_speed > 0):
+            raise ConfigError(f"object slip speed = {slip_speed!r} m/s; it must be > 0")
+        object.__setattr__(self, "friction", float(friction))
+        object.__setattr__(self, "slip_speed", float(slip_speed))
         object.__setattr__(self, "layer_depth", None if layer_depth is None else float(layer_depth))
         object.__setattr__(
             self,
@@ -137,10 +152,24 @@ class Plane:
             return force / self.stiffness
         return layer + (force - self.stiffness * layer) / self.inner_stiffness
 
+    def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray | None:
+        """Force on the tool [N], base frame: normal and friction; None without contact."""
+        f = self.normal_force(position, velocity)
+        if f <= 0.0:
+            return None
+        out: np.ndarray = f * self.normal
+        if self.friction > 0.0:
+            slip = velocity - (self.normal @ velocity) * self.normal
+            speed = math.sqrt(float(slip @ slip) + self.slip_speed**2)
+            out = out - (self.friction * f / speed) * slip
+        return out
+
     def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
         out = np.zeros(6)
-        out[:3] = self.normal_force(position, velocity) * self.normal
+        force = self.force(position, velocity)
+        if force is not None:
+            out[:3] = force
         return out
 
     def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:

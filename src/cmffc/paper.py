@@ -43,21 +43,25 @@ from cmffc.exceptions import ConfigError
 from cmffc.results import SimulationResult
 from cmffc.scenario import Scenario, build, loads
 
-__all__ = ["CASES", "cases", "run", "scenario", "scenario_text"]
+__all__ = ["CASES", "POLISHING", "SHIPPED", "cases", "run", "scenario", "scenario_text"]
 
 #: The four cases, in the paper's order (Figs. 4/5 for HCC, 7/8 for CMFFC).
 CASES = ("hcc-constant", "hcc-critical", "cmffc-constant", "cmffc-critical")
+#: Shipped polishing jobs (not the paper's; they need the ``robots`` extra).
+POLISHING = ("polish-plane-ur5",)
+#: Every shipped scenario name.
+SHIPPED = CASES + POLISHING
 
 
 def cases() -> tuple[str, ...]:
-    """Names of the shipped cases."""
-    return CASES
+    """Names of the shipped scenarios: the paper's four cases, then the polishing jobs."""
+    return SHIPPED
 
 
 def scenario_text(name: str) -> str:
     """The TOML text of a shipped case."""
-    if name not in CASES:
-        raise ConfigError(f"unknown case {name!r}; the cases are {', '.join(CASES)}")
+    if name not in SHIPPED:
+        raise ConfigError(f"unknown case {name!r}; the cases are {', '.join(SHIPPED)}")
     return (resources.files("cmffc") / "scenarios" / f"{name}.toml").read_text()
 
 

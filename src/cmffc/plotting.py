@@ -96,7 +96,9 @@ def plot_force(result: SimulationResult, ax: Any = None, desired_force: float | 
     if math.isfinite(fd):
         ax.axhline(fd, color="k", ls=":", lw=1, label=f"desired {fd:g} N")
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"contact force along the normal {_normal_name(result.normal)} [N]")
+    name = _normal_name(result.normal)
+    ax.set_ylabel(f"contact force along the normal {name} [N]" if len(name) <= 3
+                  else "contact force along the object's normal [N]")  # fmt: skip
     ax.set_xlim(result.t[0], result.t[-1])
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
@@ -129,7 +131,8 @@ def plot_damping(result: SimulationResult, ax: Any = None, axis: int | None = No
     i = result.force_axes[0] if axis is None else axis
     contact = result.mode != "approach"
     values = result.damping[:, i]
-    ax.plot(result.t[contact], values[contact], label=f"desired damping along base {AXES[i]}")
+    frame = str(result.meta.get("frame", "base"))  # "task" when the model ran in a task frame
+    ax.plot(result.t[contact], values[contact], label=f"desired damping along {frame} {AXES[i]}")
     shown = values[contact] if np.any(contact) else values
     if shown.size and np.all(np.isfinite(shown)):
         low, high = float(shown.min()), float(shown.max())
@@ -139,7 +142,7 @@ def plot_damping(result: SimulationResult, ax: Any = None, axis: int | None = No
             ax.set_ylim(middle - least / 2.0, middle + least / 2.0)
     unit = "N s/m" if i < 3 else "N m s/rad"
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"damping along base {AXES[i]} [{unit}]")
+    ax.set_ylabel(f"damping along {frame} {AXES[i]} [{unit}]")
     ax.set_xlim(result.t[0], result.t[-1])
     ax.grid(alpha=0.3)
     ax.legend(loc="best")

@@ -122,8 +122,7 @@ class Plant:
         """ẏ = (q̇, q̈) under joint torques ``tau`` [N·m] and the object's force."""
         q, qd = y[: self.n], y[self.n :]
         position, velocity = self.robot.tool_point_motion(q, qd)
-        f = self.plane.normal_force(position, velocity)
-        force = f * self.plane.normal if f > 0.0 else None
+        force = self.plane.force(position, velocity)
         out = np.empty(2 * self.n)
         out[: self.n] = qd
         out[self.n :] = self.robot.forward_dynamics_unchecked(q, qd, tau, force)

@@ -145,7 +145,7 @@ class Run:
 def _base_scenario(name: str, folder: Path) -> tuple[Scenario, Path]:
     from cmffc import paper
 
-    if name in paper.CASES:
+    if name in paper.SHIPPED:
         return paper.scenario(name), folder
     return load(folder / name)
 

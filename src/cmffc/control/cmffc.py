@@ -71,6 +71,13 @@ def compliance_step(
     return result
 
 
+def _rotation6(rotation: np.ndarray) -> np.ndarray:
+    """diag(R, R): a wrench's or a small offset's (translation; rotation vector) rotation."""
+    out = np.zeros((6, 6))
+    out[:3, :3] = out[3:, 3:] = rotation
+    return out
+
+
 class _CmffcBase:
     """Shared parts of the two CMFFC forms: parameters, damping policy, model input u."""
 
@@ -134,8 +141,13 @@ class _CmffcBase:
             policy.observe(state.pose[:3, 3], state.velocity[:3], sample.wrench)
         if policy is None or phase.mode == APPROACH:
             return self.damping
+        r = self.supervisor.task_rotation
         if isinstance(policy, AdaptiveDamping):
             mx = self.damping  # not used: the design already holds the arm's mass
+        elif self.inertia is None and r is not None:  # the diagonal of Mx in the task frame
+            full = self.robot.state(sample.q, sample.qd).cartesian_inertia
+            block = _rotation6(r)
+            mx = np.diag(block.T @ full @ block).copy()
         elif self.inertia is None:
             mx = self.robot.state(sample.q, sample.qd).cartesian_inertia_diagonal
         else:
@@ -149,11 +161,13 @@ class _CmffcBase:
             return policy.model_stiffness(self.stiffness, phase.selection)
         return self.stiffness
 
-    def _model_input(self, phase: Phase, wrench: np.ndarray) -> np.ndarray:
+    def _model_input(
+        self, phase: Phase, wrench: np.ndarray, desired: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The model's input u = S F + (I − S) Kf (F − Fd), in the frame of ``wrench``."""
         s = phase.selection
-        u: np.ndarray = s * wrench + (1.0 - s) * self.force_gain * (
-            wrench - self.supervisor.desired_wrench
-        )
+        target = self.supervisor.desired_wrench if desired is None else desired
+        u: np.ndarray = s * wrench + (1.0 - s) * self.force_gain * (wrench - target)
         return u
 
 
@@ -222,10 +236,18 @@ class CartesianCmffc(_CmffcBase):
         rate = (self._offset[:3] - self._previous_offset) / self.dt
         phase = sup.update(sample.t, wrench, self._offset[:3], rate)
         if sup.mode != before and sup.transferred is not None:  # the switch took X over
-            self._offset[:3] = np.where(sup.transferred, 0.0, self._offset[:3])
+            self._offset[:3] = self._offset[:3] - sup.on_force_axes(self._offset[:3])
         damping = self._damping(phase, sample)
-        u = self._model_input(phase, wrench)
-        offset = compliance_step(self._offset, u, damping, self._model_stiffness(phase), self.dt)
+        stiffness = self._model_stiffness(phase)
+        r = sup.task_rotation
+        if r is None:
+            u = self._model_input(phase, wrench)
+            offset = compliance_step(self._offset, u, damping, stiffness, self.dt)
+        else:  # the model runs in the task frame: S, Bd, Kd, Kf are per task axis
+            block = _rotation6(r)
+            u = self._model_input(phase, block.T @ wrench, block.T @ sup.desired_wrench)
+            local = compliance_step(block.T @ self._offset, u, damping, stiffness, self.dt)
+            offset = block @ local
         desired = phase.desired
         position = desired.position + offset[:3]
         rotation = pin.exp3(offset[3:]) @ desired.rotation

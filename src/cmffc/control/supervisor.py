@@ -38,6 +38,7 @@ stiff objects it pulls the tool off (more contact losses).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -45,6 +46,7 @@ import numpy as np
 from cmffc.control.types import Mode
 from cmffc.environment import Plane
 from cmffc.exceptions import ConfigError
+from cmffc.path import LinePath
 from cmffc.spatial import CartesianReference
 from cmffc.trajectory import Approach414
 
@@ -99,6 +101,9 @@ class Supervisor:
         transfer: at the switch, take the compliance model's offset on the force axes into
             the desired motion (the switch starts from the command), so that the model's
             X starts from zero in force mode: bumpless at any Fd (see the module doc).
+        path: a stroke along the surface, started ``path.dwell`` after the switch ends.
+        task_rotation: the task frame's axes in the base frame (columns), 3×3; the force
+            axes and S are then task axes. None: the base axes.
     """
 
     def __init__(
@@ -116,6 +121,8 @@ class Supervisor:
         max_switch_time: float = 0.5,
         target: str = "balanced",
         transfer: bool = False,
+        path: LinePath | None = None,
+        task_rotation: np.ndarray | None = None,
     ) -> None:
         if not (np.isfinite(desired_force) and desired_force > 0):
             raise ConfigError(f"desired_force = {desired_force!r} N; it must be finite and > 0")
@@ -149,7 +156,10 @@ class Supervisor:
         self.max_switch_time = float(max_switch_time)
         self.target = target
         self.transfer = transfer
-        #: desired wrench on the tool (force; moment) [N; N·m]: Fd along the plane normal
+        self.path = None if path is None else path.on_plane(plane.normal)
+        self.task_rotation = None if task_rotation is None else np.asarray(task_rotation, float)
+        #: desired wrench on the tool (force; moment) [N; N·m], base frame: Fd along the
+        #: plane normal
         self.desired_wrench = np.zeros(6)
         self.desired_wrench[:3] = self.desired_force * plane.normal
         self._force_mask = np.zeros(6, dtype=bool)
@@ -165,6 +175,8 @@ class Supervisor:
         self._from: CartesianReference | None = None
         self._balanced = np.zeros(3)
         self._settled: Phase | None = None
+        #: when the path's stroke starts [s] (set when the switch ends)
+        self.path_start = math.inf
         #: the translation axes whose compliance offset the switch took over (3,), or None:
         #: the controller sets its X to zero there
         self.transferred: np.ndarray | None = None
@@ -208,8 +220,8 @@ class Supervisor:
             mask = self._force_mask[:3]
             velocity = ref.velocity.copy()
             rate = np.zeros(3) if offset_rate is None else offset_rate
-            velocity[:3] += np.where(mask, rate, 0.0)
-            ref = CartesianReference(ref.position + np.where(mask, offset, 0.0), ref.rotation,
+            velocity[:3] += self.on_force_axes(rate)
+            ref = CartesianReference(ref.position + self.on_force_axes(offset), ref.rotation,
                                      velocity, ref.acceleration)  # fmt: skip
             self.transferred = mask.copy()
         self._from = ref
@@ -228,9 +240,18 @@ class Supervisor:
         wanted = 2.0 * gap / speed if gap > 0.0 and speed > 0.0 else 0.0
         self.transition_time = float(np.clip(wanted, self.min_switch_time, self.max_switch_time))
 
+    def on_force_axes(self, vector: np.ndarray) -> np.ndarray:
+        """The part of a base-frame translation (3,) along the force axes (task or base)."""
+        mask = self._force_mask[:3]
+        r = self.task_rotation
+        if r is None:
+            return np.where(mask, vector, 0.0)
+        out: np.ndarray = r @ np.where(mask, r.T @ vector, 0.0)
+        return out
+
     def _phase(self, t: float) -> Phase:
         if self._settled is not None:
-            return self._settled
+            return self._along_path(t, self._settled)
         selection = np.ones(6)
         start = self._from
         if start is None or self.switch_start is None:  # not in force mode yet
@@ -248,9 +269,22 @@ class Supervisor:
         acc = np.zeros(6)
         vel[:3], acc[:3] = velocity, acceleration
         phase = Phase(FORCE, selection, CartesianReference(position, start.rotation, vel, acc))
-        if r >= 1.0:  # the switch is over: from now on the phase is constant
+        if r >= 1.0:  # the switch is over: from now on the phase is constant (or a stroke)
             self._settled = phase
+            self.path_start = t + (self.path.dwell if self.path is not None else 0.0)
+            return self._along_path(t, phase)
         return phase
+
+    def _along_path(self, t: float, rest: Phase) -> Phase:
+        """The settled phase, moved along the path once its dwell is over."""
+        if self.path is None or t <= self.path_start:
+            return rest
+        shift, velocity, acceleration = self.path(t - self.path_start)
+        vel, acc = np.zeros(6), np.zeros(6)
+        vel[:3], acc[:3] = velocity, acceleration
+        d = rest.desired
+        return Phase(FORCE, rest.selection,
+                     CartesianReference(d.position + shift, d.rotation, vel, acc))  # fmt: skip
 
 
 def _quintic_to_rest(

@@ -22,7 +22,7 @@ __all__ = ["add_parsers"]
 def _scenario(text: str, cycle: float) -> Built:
     from cmffc import paper
 
-    if text in paper.CASES:
+    if text in paper.SHIPPED:
         spec, folder = paper.scenario(text), Path.cwd()
     else:
         spec, folder = load(text)

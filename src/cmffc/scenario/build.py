@@ -15,6 +15,7 @@ from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
 from cmffc.environment import Plane
 from cmffc.exceptions import ConfigError, SimulationDiverged
+from cmffc.path import LinePath
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot
 from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
@@ -52,11 +53,15 @@ class Built:
                 names the time and the likely cause.
         """
         try:
-            return simulate(
+            result = simulate(
                 self.robot, self.plane, self.controller, self.q0, servo=self.servo,
                 settings=self.settings, name=self.scenario.name or "scenario",
                 sensor=self.sensor,
             )  # fmt: skip
+            if self.scenario.controller.task_frame == "object":
+                # damping and selection are per task axis (z: the normal, into the object)
+                result.meta["frame"] = "task"
+            return result
         except SimulationDiverged as e:
             raise SimulationDiverged(e.t, e.speed, self.divergence_hint) from e
 
@@ -137,9 +142,15 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
     sub = obj.substrate
     plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping,
-                  *((sub.depth, sub.stiffness, sub.damping) if sub else ()))  # fmt: skip
+                  layer_depth=sub.depth if sub else None,
+                  inner_stiffness=sub.stiffness if sub else None,
+                  inner_damping=sub.damping if sub else None, friction=obj.friction)  # fmt: skip
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
-    check_force_axes(scenario, plane.normal)
+    if c.task_frame == "base":
+        check_force_axes(scenario, plane.normal)
+    elif 2 not in c.force_axes:
+        raise ConfigError(f"controller.force_axes = {c.force_axes} with task_frame = 'object': "
+                          "the object's normal is task axis 2; include it")  # fmt: skip
     check_reachable(robot, q0, approach, scenario, plane.depth_for(10.0 * c.desired_force))
     hcc = c.type == "hcc"
     supervisor = _supervisor(scenario, approach, plane)
@@ -183,6 +194,30 @@ def _sensor(scenario: Scenario) -> SensorPipeline | None:
     return SensorPipeline(sensor, compensation, spec.tare_samples)
 
 
+def task_rotation(scenario: Scenario, normal: np.ndarray) -> np.ndarray | None:
+    """The task frame's axes (columns, base frame) of ``controller.task_frame``.
+
+    ``"object"``: z into the surface (−normal), x along the path's direction (or base x,
+    or base y if x is along the normal) on the surface, y = z × x. ``"base"``: None.
+    """
+    if scenario.controller.task_frame == "base":
+        return None
+    z = -np.asarray(normal, dtype=float)
+    hints = [np.asarray(scenario.path.direction, float)] if scenario.path else []
+    for hint in [*hints, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])]:
+        x = hint - (hint @ z) * z
+        if np.linalg.norm(x) > 1e-6:
+            x = x / np.linalg.norm(x)
+            return np.column_stack([x, np.cross(z, x), z])
+    raise AssertionError("unreachable: base x or y is off any normal")  # pragma: no cover
+
+
+def _path(scenario: Scenario) -> LinePath | None:
+    p = scenario.path
+    return None if p is None else LinePath(np.asarray(p.direction), p.length, p.speed,
+                                           p.ramp_time, p.dwell)  # fmt: skip
+
+
 def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supervisor:
     c = scenario.controller
     return Supervisor(
@@ -193,6 +228,7 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supe
         switch_time=None if c.switch_time == "auto" else float(c.switch_time),
         target="rest" if c.damping_policy == "adaptive" else "balanced",
         transfer=c.switch_transfer == "offset",
+        path=_path(scenario), task_rotation=task_rotation(scenario, plane.normal),
     )  # fmt: skip
 
 
@@ -204,6 +240,8 @@ def _critical(scenario: Scenario, direction: np.ndarray) -> CriticalDamping | No
                           f"'cmffc', not {c.type!r}")  # fmt: skip
     if c.damping_policy != "critical":
         return None
+    if c.task_frame == "object":  # the normal is the task frame's z axis
+        direction = np.array([0.0, 0.0, 1.0])
     km, bm = np.zeros(6), np.zeros(6)
     km[:3], bm[:3] = obj.stiffness * direction**2, obj.damping * direction**2
     return CriticalDamping("hcc" if c.type == "hcc" else "cmffc", tuple(c.force_axes), km, bm,

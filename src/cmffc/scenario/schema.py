@@ -103,6 +103,8 @@ class ObjectSpec(_Strict):
     )
     stiffness: Positive = _key("the object's stiffness Km", "N/m")
     damping: NonNegative = _key("the object's viscosity Bm", "N·s/m")
+    friction: NonNegative = _key("Coulomb friction μ between tool and surface (regularised "
+                                 "below 1 mm/s of slip)", default=0.0)  # fmt: skip
     substrate: SubstrateSpec | None = _key(
         "a substrate under a top layer of the object's stiffness (omit: one material)",
         default=None,
@@ -158,7 +160,13 @@ class ControllerSpec(_Strict):
     damping: PerAxis = _key("desired damping Bd: one value or six", "N·s/m; N·m·s/rad")
     force_gain: PerAxis = _key("force feedback gain Kf: one value or six", "1")
     force_axes: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1)] = _key(
-        "base axes under force control (0..5 = x, y, z, rx, ry, rz), no repeats", default=[0]
+        "axes under force control (0..5 = x, y, z, rx, ry, rz) of task_frame, no repeats",
+        default=[0],
+    )
+    task_frame: Literal["base", "object"] = _key(
+        "the frame of force_axes, S, Kd, Bd and Kf: base, or object (z along the approach, "
+        "into the surface; x along the path, or base x, on the surface)",
+        default="base",
     )
     selection: Annotated[list[Literal[0, 1]], Field(min_length=6, max_length=6)] | None = _key(
         "the force-mode diagonal of S instead of force_axes: 0 force, 1 compliance",
@@ -269,6 +277,18 @@ class SensorSpec(_Strict):
     )
 
 
+class PathSpec(_Strict):
+    """A stroke along the surface under force (:class:`cmffc.path.LinePath`)."""
+
+    direction: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
+        "the stroke's direction in the base frame (projected onto the surface)"
+    )
+    length: Positive = _key("the stroke's length", "m")
+    speed: Positive = _key("the tangential cruising speed", "m/s")
+    ramp_time: Positive = _key("time to reach the speed, and to stop", "s", default=0.5)
+    dwell: NonNegative = _key("time in force mode before the stroke starts", "s", default=0.5)
+
+
 class SimulationSpec(_Strict):
     """Timing: see :class:`cmffc.simulate.Settings`."""
 
@@ -296,6 +316,8 @@ class Scenario(_Strict):
                                      default=None)  # fmt: skip
     sensor: SensorSpec | None = _key("the F/T sensor and the controller's input stage; "
                                      "default: the true wrench", default=None)  # fmt: skip
+    path: PathSpec | None = _key("a stroke along the surface once the force has settled; "
+                                 "default: press in place", default=None)  # fmt: skip
     simulation: SimulationSpec = SimulationSpec()
 
     def replace(self, changes: Mapping[str, Any], source: str = "replace()") -> Scenario:

@@ -1,0 +1,83 @@
+"""Motion along a surface under force: friction, the task frame, the stroke and its metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cmffc import ConfigError, paper
+from cmffc.analysis import summarise_path
+from cmffc.environment import Plane
+from cmffc.path import LinePath
+from cmffc.scenario import build
+
+
+def test_friction_opposes_the_slip_with_mu_times_the_normal_force():
+    plane = Plane([0.0, 0, 0], [0.0, 0, 1.0], 1e4, 0.0, friction=0.3, slip_speed=1e-4)
+    inside = np.array([0.0, 0.0, -1e-3])  # 10 N of spring
+    force = plane.force(inside, np.array([0.05, 0.0, 0.0]))
+    assert force[2] == pytest.approx(10.0)
+    assert force[0] == pytest.approx(-3.0, rel=1e-5)  # sliding: Coulomb's mu f_n
+    slow = plane.force(inside, np.array([1e-6, 0.0, 0.0]))
+    assert abs(slow[0]) < 0.1  # regularised near zero slip: smooth, no jump
+    assert plane.force(np.array([0.0, 0, 1e-3]), np.zeros(3)) is None  # no contact
+
+
+def test_a_stroke_starts_and_stops_smoothly_and_covers_its_length():
+    path = LinePath(np.array([1.0, 1.0, 0.0]), 0.2, 0.05, 0.5)
+    ts = np.linspace(-0.1, path.duration + 0.1, 20001)
+    s = np.array([np.linalg.norm(path(t)[0]) for t in ts])
+    v = np.array([path(t)[1] @ path.direction for t in ts])
+    a = np.array([path(t)[2] @ path.direction for t in ts])
+    assert s[-1] == pytest.approx(0.2, rel=1e-12)
+    assert v.max() == pytest.approx(0.05, rel=1e-12)
+    dt = ts[1] - ts[0]
+    # velocity and acceleration are continuous, and each is the derivative of the last
+    assert np.max(np.abs(np.diff(v))) < 1e-3 * 0.05
+    assert np.max(np.abs(np.diff(a))) < 1e-2 * np.max(np.abs(a))
+    np.testing.assert_allclose(np.gradient(s, dt)[1:-1], v[1:-1], atol=1e-6)
+    np.testing.assert_allclose(np.gradient(v, dt)[1:-1], a[1:-1], atol=1e-4)
+    with pytest.raises(ConfigError, match="exceeds the length"):
+        LinePath(np.array([1.0, 0, 0]), 0.01, 0.05, 0.5)
+    with pytest.raises(ConfigError, match="along the object's normal"):
+        path.on_plane([1.0, 1.0, 0.0])
+
+
+def test_the_shipped_polishing_job_meets_its_targets():
+    spec = paper.scenario("polish-plane-ur5")
+    built = build(spec)
+    r = built.run()
+    p = summarise_path(r, built)
+    fd = spec.controller.desired_force
+    assert p.samples > 1000  # the whole 4.5-s stroke
+    assert p.force_rms_error <= 0.03 * fd
+    assert p.contact_losses == 0
+    assert p.tool_angle_error_max_deg <= 2.0
+    assert p.path_error_rms <= 1e-3
+    # the stroke really went 0.2 m along the surface, at the plane's height
+    start = np.searchsorted(r.t, built.controller.supervisor.path_start)
+    moved = r.position[-1] - r.position[start]
+    assert np.linalg.norm(moved) == pytest.approx(0.2, rel=0.01)
+    assert abs(moved @ built.plane.normal) < 1e-3
+
+
+def test_without_the_tare_and_gravity_compensation_the_tool_weight_spoils_the_force():
+    spec = paper.scenario("polish-plane-ur5").replace(
+        {"sensor.gravity_compensation": False, "sensor.tare_samples": 0}
+    )
+    built = build(spec)
+    p = summarise_path(built.run(), built)
+    # the 1.5-kg tool's weight along the normal of a plane tilted 30 deg: 12.7 N
+    assert p.force_rms_error == pytest.approx(1.5 * 9.80665 * np.cos(np.radians(30)), rel=0.05)
+
+
+def test_the_object_task_frame_needs_the_normal_among_its_force_axes():
+    spec = paper.scenario("polish-plane-ur5").replace({"controller.force_axes": [0]})
+    with pytest.raises(ConfigError, match="normal is task axis 2"):
+        build(spec)
+
+
+def test_a_scenario_without_a_path_has_no_stroke_metrics():
+    built = build(paper.scenario("cmffc-critical"))
+    with pytest.raises(ConfigError, match="no \\[path\\]"):
+        summarise_path(built.run(), built)
