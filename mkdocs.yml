@@ -37,6 +37,7 @@ nav:
   - Parameter studies: studies.md
   - Contact on any object: contact.md
   - The robot model: robot.md
+  - Polishing along a surface: polishing.md
   - The force/torque sensor: sensor.md
   - Safety: safety.md
   - KUKA RSI on a real robot: rsi.md
