@@ -81,3 +81,35 @@ def test_a_scenario_without_a_path_has_no_stroke_metrics():
     built = build(paper.scenario("cmffc-critical"))
     with pytest.raises(ConfigError, match="no \\[path\\]"):
         summarise_path(built.run(), built)
+
+
+def test_a_sphere_pushes_along_its_local_normal_and_carries_a_frame_along_a_great_circle():
+    from cmffc.environment import Sphere
+
+    sphere = Sphere([0.0, 0.0, 0.0], 0.25, [0.0, 0.0, 1.0], 1e4, 0.0)
+    p = np.array([0.0, 0.24, 0.0])  # 10 mm deep on the side
+    force = sphere.force(p, np.zeros(3))
+    np.testing.assert_allclose(force, [0.0, 100.0, 0.0], rtol=1e-12)
+    assert sphere.force(np.array([0.0, 0.0, 0.26]), np.zeros(3)) is None
+    start = np.array([0.0, 0.0, 0.249])
+    end, turn = sphere.along(start, np.array([1.0, 0.0, 0.0]), 0.249 * np.pi / 2)
+    np.testing.assert_allclose(end, [0.249, 0.0, 0.0], atol=1e-12)  # a quarter circle
+    np.testing.assert_allclose(turn @ [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], atol=1e-12)
+    assert sphere.balanced_position(np.array([0.0, 0.3, 0.0]), 5.0) == pytest.approx(
+        [0.0, 0.25 - 5e-4, 0.0])
+
+
+@pytest.mark.parametrize("case", ["polish-sphere-ur5", "polish-sphere-panda"])
+def test_the_shipped_sphere_jobs_meet_their_targets_and_need_gravity_compensation(case):
+    spec = paper.scenario(case)
+    built = build(spec)
+    p = summarise_path(built.run(), built)
+    fd = spec.controller.desired_force
+    assert p.force_rms_error <= 0.03 * fd
+    assert p.contact_losses == 0
+    assert p.tool_angle_error_max_deg <= 2.0  # the tool turns 46 deg along the stroke
+    assert p.path_error_rms <= 1e-3
+    # the tool turns, so a tare at the start pose no longer removes its weight
+    off = build(spec.replace({"sensor.gravity_compensation": False}))
+    worse = summarise_path(off.run(), off)
+    assert worse.force_rms_error > 10.0 * p.force_rms_error

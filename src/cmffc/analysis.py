@@ -111,9 +111,9 @@ class PathSummary:
         force_max_error: largest |contact force − Fd| [N].
         contact_losses: times the force fell to zero during the stroke.
         path_error_rms: RMS of the tool point's distance from the desired path point,
-            in the surface's plane [m].
+            in the surface's local tangent plane [m].
         tool_angle_error_max_deg: largest angle between the tool's z axis and the
-            direction into the surface [deg].
+            direction into the surface at the tool point (the local normal) [deg].
         samples: samples in the stroke.
     """
 
@@ -147,11 +147,12 @@ def summarise_path(result: SimulationResult, built: Any) -> PathSummary:
     fd = result.desired_force
     force = result.contact_force[inside]
     error = force - fd
-    n = result.normal
-    offset = result.position[inside] - result.desired_position[inside]
-    tangential = offset - np.outer(offset @ n, n)
+    positions = result.position[inside]
+    normals = np.array([built.plane.surface_normal(p) for p in positions])  # local normals
+    offset = positions - result.desired_position[inside]
+    tangential = offset - normals * np.sum(offset * normals, axis=1)[:, None]
     axes = np.array([built.robot.pose(q)[:3, 2] for q in result.q[inside]])
-    angles = np.degrees(np.arccos(np.clip(axes @ -n, -1.0, 1.0)))
+    angles = np.degrees(np.arccos(np.clip(np.sum(axes * -normals, axis=1), -1.0, 1.0)))
     touching = force > 0.0
     losses = int(np.sum(touching[:-1] & ~touching[1:]))
     return PathSummary(

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["Plane"]
+__all__ = ["Plane", "Sphere", "Surface"]
 
 
 @dataclass(frozen=True)
@@ -172,6 +172,19 @@ class Plane:
             out[:3] = force
         return out
 
+    def surface_normal(self, position: np.ndarray) -> np.ndarray:
+        """The outward normal at the surface point nearest ``position`` (constant), (3,)."""
+        del position
+        return self.normal
+
+    def along(self, start: np.ndarray, tangent: np.ndarray, distance: float
+              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The point ``distance`` [m] from ``start`` towards ``tangent`` on the surface, and
+        the rotation of the frame carried there (the identity on a plane)."""
+        t = tangent - (tangent @ self.normal) * self.normal
+        out: np.ndarray = start + distance * t / np.linalg.norm(t)
+        return out, np.eye(3)
+
     def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
         """Where the tool point rests while pressing with ``force`` [N] (≥ 0).
 
@@ -184,3 +197,120 @@ class Plane:
         on_surface = reference + (self.normal @ (self.point - reference)) * self.normal
         result: np.ndarray = on_surface - self.depth_for(force) * self.normal
         return result
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    out: np.ndarray = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+    return out
+
+
+class Sphere:
+    r"""A spherical spring–damper workpiece (Eq. 12 along the local normal), with friction.
+
+    The penetration of the tool point p is :math:`\delta = R - |p - c|`, the outward
+    normal :math:`n = (p - c)/|p - c|`; the force is that of :class:`Plane` with this
+    normal, friction included. ``normal`` and ``point`` are those of the surface point
+    that the approach meets first (``contact_normal``), so that the analysis, the checks
+    and the logs read the sphere as the plane tangent there.
+
+    Args:
+        center: the sphere's centre, base frame [m].
+        radius: R [m], > 0.
+        contact_normal: the outward normal at the first contact (the approach comes along
+            its opposite), (3,).
+        stiffness, damping, friction, slip_speed: as for :class:`Plane`.
+    """
+
+    layer_depth = None
+
+    def __init__(self, center: npt.ArrayLike, radius: float, contact_normal: npt.ArrayLike,
+                 stiffness: float, damping: float, friction: float = 0.0,
+                 slip_speed: float = 1e-3) -> None:  # fmt: skip
+        if not (np.isfinite(radius) and radius > 0):
+            raise ConfigError(f"sphere radius = {radius!r} m; it must be finite and > 0")
+        self.center = np.asarray(center, dtype=float)
+        self.radius = float(radius)
+        n = np.asarray(contact_normal, dtype=float)
+        self.normal = n / np.linalg.norm(n)
+        self.point = self.center + self.radius * self.normal
+        # the material law of the tangent plane at the first contact
+        self._tangent = Plane(self.point, self.normal, stiffness, damping, friction=friction,
+                              slip_speed=slip_speed)  # fmt: skip
+        self.stiffness, self.damping = self._tangent.stiffness, self._tangent.damping
+        self.friction, self.slip_speed = self._tangent.friction, self._tangent.slip_speed
+        self.inner_stiffness, self.inner_damping = self.stiffness, self.damping
+
+    @property
+    def hardest(self) -> tuple[float, float]:
+        """The stiffness [N/m] and viscosity [N·s/m]."""
+        return self.stiffness, self.damping
+
+    def depth_for(self, force: float) -> float:
+        """The penetration [m] at which the spring pushes with ``force`` [N]."""
+        return force / self.stiffness
+
+    def surface_normal(self, position: np.ndarray) -> np.ndarray:
+        """The outward normal at the surface point nearest ``position``, (3,)."""
+        r = position - self.center
+        out: np.ndarray = r / max(float(np.linalg.norm(r)), 1e-12)
+        return out
+
+    def penetration(self, position: np.ndarray) -> float:
+        """Depth δ [m] of the tool point below the surface (negative when outside)."""
+        return self.radius - float(np.linalg.norm(position - self.center))
+
+    def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
+        """Magnitude of the contact force along the local normal [N] (≥ 0)."""
+        depth = self.penetration(position)
+        if depth <= 0.0:
+            return 0.0
+        n = self.surface_normal(position)
+        force = self.stiffness * depth - self.damping * float(n @ velocity)
+        return force if force > 0.0 else 0.0
+
+    def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray | None:
+        """Force on the tool [N], base frame: normal and friction; None without contact."""
+        f = self.normal_force(position, velocity)
+        if f <= 0.0:
+            return None
+        n = self.surface_normal(position)
+        out: np.ndarray = f * n
+        if self.friction > 0.0:
+            slip = velocity - (n @ velocity) * n
+            speed = math.sqrt(float(slip @ slip) + self.slip_speed**2)
+            out = out - (self.friction * f / speed) * slip
+        return out
+
+    def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
+        out = np.zeros(6)
+        force = self.force(position, velocity)
+        if force is not None:
+            out[:3] = force
+        return out
+
+    def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
+        """Where the tool point rests while pressing with ``force`` [N], radially below
+        ``reference``."""
+        n = self.surface_normal(reference)
+        out: np.ndarray = self.center + (self.radius - self.depth_for(force)) * n
+        return out
+
+    def along(self, start: np.ndarray, tangent: np.ndarray, distance: float
+              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The point ``distance`` [m] from ``start`` along the great circle towards
+        ``tangent``, at ``start``'s radius, and the rotation that carries ``start``'s
+        normal (and a frame attached to it) there, 3×3."""
+        r = start - self.center
+        radius = float(np.linalg.norm(r))
+        n0 = r / radius
+        t = tangent - (tangent @ n0) * n0
+        axis = np.cross(n0, t / np.linalg.norm(t))
+        rotation = _rotation(axis, distance / radius)
+        return self.center + rotation @ r, rotation
+
+
+#: A workpiece: a :class:`Plane` or a :class:`Sphere` (the same methods).
+Surface = Plane | Sphere

@@ -48,7 +48,7 @@ __all__ = ["CASES", "POLISHING", "SHIPPED", "cases", "run", "scenario", "scenari
 #: The four cases, in the paper's order (Figs. 4/5 for HCC, 7/8 for CMFFC).
 CASES = ("hcc-constant", "hcc-critical", "cmffc-constant", "cmffc-critical")
 #: Shipped polishing jobs (not the paper's; they need the ``robots`` extra).
-POLISHING = ("polish-plane-ur5",)
+POLISHING = ("polish-plane-ur5", "polish-sphere-ur5", "polish-sphere-panda")
 #: Every shipped scenario name.
 SHIPPED = CASES + POLISHING
 

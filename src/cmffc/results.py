@@ -95,11 +95,20 @@ class SimulationResult:
             status=np.full(samples, "", dtype="<U12"),
         )  # fmt: skip
 
-    def record(self, k: int, sample: Sample, command: Command, pose: np.ndarray) -> None:
-        """Store sample ``k``: the measurement, the command and the tool pose."""
+    def record(self, k: int, sample: Sample, command: Command, pose: np.ndarray,
+               contact_force: float | None = None) -> None:  # fmt: skip
+        """Store sample ``k``: the measurement, the command and the tool pose.
+
+        ``contact_force`` [N] is the force along the local normal if the object is curved;
+        by default the wrench's component along :attr:`normal`.
+        """
         self.t[k] = sample.t
         wrench = sample.wrench
-        self.contact_force[k] = float(wrench[:3] @ self.normal) if wrench is not None else np.nan
+        if contact_force is not None:
+            self.contact_force[k] = contact_force
+        else:
+            self.contact_force[k] = float(wrench[:3] @ self.normal) if wrench is not None \
+                else np.nan  # fmt: skip
         self.damping[k] = command.damping
         self.selection[k] = command.selection
         self.mode[k] = command.mode

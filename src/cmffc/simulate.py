@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cmffc.control.types import Command, Controller, Sample
-from cmffc.environment import Plane
+from cmffc.environment import Plane, Surface
 from cmffc.exceptions import ConfigError, SimulationDiverged, SingularityError
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot, RobotState
@@ -104,7 +104,7 @@ class Plant:
     emulator, so that both integrate the same physics.
     """
 
-    def __init__(self, robot: Robot, plane: Plane) -> None:
+    def __init__(self, robot: Robot, plane: Surface) -> None:
         self.robot, self.plane, self.n = robot, plane, robot.n
 
     def advance(self, y: np.ndarray, tau: np.ndarray, h: float, steps: int) -> np.ndarray:
@@ -131,7 +131,7 @@ class Plant:
 
 def simulate(
     robot: Robot,
-    plane: Plane,
+    plane: Surface,
     controller: Controller,
     q0: npt.ArrayLike,
     *,
@@ -163,6 +163,7 @@ def simulate(
     result = SimulationResult.allocate(name, settings.samples, n, plane.normal)
     h_servo = settings.dt / settings.servo_substeps
     h = h_servo / settings.integration_substeps
+    curved = not isinstance(plane, Plane)
     posed = getattr(sensor, "read", None)
     if posed is not None:
         sensor.reset()  # type: ignore[union-attr]
@@ -178,7 +179,10 @@ def simulate(
         if k == 0:
             controller.reset(sample)
         command = controller.step(sample)
-        result.record(k, sample._replace(wrench=true), command, robot.pose(q))
+        local = None
+        if curved:  # log the force along the local normal, not the first contact's
+            local = plane.normal_force(*robot.tool_point_motion(q, qd))
+        result.record(k, sample._replace(wrench=true), command, robot.pose(q), local)
         try:
             for _ in range(settings.servo_substeps):
                 tau = _torque(command, servo, robot, y[:n], y[n:])

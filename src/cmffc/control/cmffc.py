@@ -136,9 +136,16 @@ class _CmffcBase:
 
     def _damping(self, phase: Phase, sample: Sample) -> np.ndarray:
         policy = self.critical
+        sup = self.supervisor
         if isinstance(policy, AdaptiveDamping) and sample.wrench is not None:
-            state = self.robot.state(sample.q, sample.qd)
-            policy.observe(state.pose[:3, 3], state.velocity[:3], sample.wrench)
+            # the normal the supervisor holds the force along (it turns on a curved part)
+            policy.normal = sup.desired_wrench[:3] / sup.desired_force
+            if sample.t < sup.path_start:  # the fit stops when the stroke starts: sliding
+                state = self.robot.state(sample.q, sample.qd)  # is no excitation of Km
+                policy.observe(state.pose[:3, 3], state.velocity[:3], sample.wrench)
+            else:
+                policy.in_contact = float(sample.wrench[:3] @ policy.normal) > \
+                    policy.estimator.force_threshold  # fmt: skip
         if policy is None or phase.mode == APPROACH:
             return self.damping
         r = self.supervisor.task_rotation

@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cmffc.control.types import Mode
-from cmffc.environment import Plane
+from cmffc.environment import Surface
 from cmffc.exceptions import ConfigError
 from cmffc.path import LinePath
 from cmffc.spatial import CartesianReference
@@ -85,7 +85,9 @@ class Supervisor:
 
     Args:
         approach: the reference motion until the force mode.
-        plane: the object (its normal and stiffness give the balanced position).
+        plane: the object, a :class:`~cmffc.environment.Plane` or
+            :class:`~cmffc.environment.Sphere` (its normal and stiffness give the balanced
+            position; a path follows its surface).
         desired_force: magnitude of the desired contact force [N], > 0 (the paper: 1).
         force_axes: Cartesian axes put under force control (the paper: x only, ``(0,)``).
         compliance_phase: pass through the compliance mode (CMFFC) or go straight to force
@@ -109,7 +111,7 @@ class Supervisor:
     def __init__(
         self,
         approach: Approach414,
-        plane: Plane,
+        plane: Surface,
         desired_force: float,
         *,
         force_axes: tuple[int, ...] = (0,),
@@ -158,6 +160,7 @@ class Supervisor:
         self.transfer = transfer
         self.path = None if path is None else path.on_plane(plane.normal)
         self.task_rotation = None if task_rotation is None else np.asarray(task_rotation, float)
+        self._task0 = self.task_rotation
         #: desired wrench on the tool (force; moment) [N; N·m], base frame: Fd along the
         #: plane normal
         self.desired_wrench = np.zeros(6)
@@ -167,7 +170,10 @@ class Supervisor:
         self.reset()
 
     def reset(self) -> None:
-        """Start again in the approach mode."""
+        """Start again in the approach mode (and the task frame and desired wrench too)."""
+        if hasattr(self, "_task0"):
+            self.task_rotation = self._task0
+            self.desired_wrench[:3] = self.desired_force * self.plane.normal
         self.mode: Mode = APPROACH
         self.contact_time: float | None = None
         self.switch_start: float | None = None
@@ -276,15 +282,24 @@ class Supervisor:
         return phase
 
     def _along_path(self, t: float, rest: Phase) -> Phase:
-        """The settled phase, moved along the path once its dwell is over."""
+        """The settled phase, moved along the path on the surface once its dwell is over.
+
+        On a curved surface the rotation that carries the rest point's normal along the
+        path turns the desired orientation, the task frame and the desired wrench with it.
+        """
         if self.path is None or t <= self.path_start:
             return rest
         shift, velocity, acceleration = self.path(t - self.path_start)
-        vel, acc = np.zeros(6), np.zeros(6)
-        vel[:3], acc[:3] = velocity, acceleration
+        distance = float(shift @ self.path.direction)
         d = rest.desired
+        position, turn = self.plane.along(d.position, self.path.direction, distance)
+        if self._task0 is not None:
+            self.task_rotation = turn @ self._task0
+        self.desired_wrench[:3] = self.desired_force * (turn @ self.plane.normal)
+        vel, acc = np.zeros(6), np.zeros(6)
+        vel[:3], acc[:3] = turn @ velocity, turn @ acceleration  # along the surface
         return Phase(FORCE, rest.selection,
-                     CartesianReference(d.position + shift, d.rotation, vel, acc))  # fmt: skip
+                     CartesianReference(position, turn @ d.rotation, vel, acc))  # fmt: skip
 
 
 def _quintic_to_rest(

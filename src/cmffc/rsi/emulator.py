@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cmffc.environment import Plane
+from cmffc.environment import Surface
 from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot
 from cmffc.rsi.config import RsiConfig
@@ -97,7 +97,7 @@ class RobotEmulator:
         settings: cycle, mode, limits, duration.
     """
 
-    def __init__(self, robot: Robot, plane: Plane, servo: ResolvedAcceleration | ComputedTorque,
+    def __init__(self, robot: Robot, plane: Surface, servo: ResolvedAcceleration | ComputedTorque,
                  q0: np.ndarray, config: RsiConfig, target: tuple[str, int],
                  settings: EmulatorSettings) -> None:  # fmt: skip
         self.robot, self.plane, self.q0 = robot, plane, np.asarray(q0, dtype=float).copy()

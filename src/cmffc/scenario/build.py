@@ -13,7 +13,7 @@ from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supe
 from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
-from cmffc.environment import Plane
+from cmffc.environment import Plane, Sphere, Surface
 from cmffc.exceptions import ConfigError, SimulationDiverged
 from cmffc.path import LinePath
 from cmffc.results import SimulationResult
@@ -34,7 +34,7 @@ class Built:
 
     scenario: Scenario
     robot: Robot
-    plane: Plane
+    plane: Surface
     controller: Controller
     servo: Servo | None
     settings: Settings
@@ -140,11 +140,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     start = robot.pose(q0)
     obj, c = scenario.object, scenario.controller
     direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
-    sub = obj.substrate
-    plane = Plane(start[:3, 3] + obj.distance * direction, -direction, obj.stiffness, obj.damping,
-                  layer_depth=sub.depth if sub else None,
-                  inner_stiffness=sub.stiffness if sub else None,
-                  inner_damping=sub.damping if sub else None, friction=obj.friction)  # fmt: skip
+    plane = _object(scenario, start[:3, 3], direction)
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
     if c.task_frame == "base":
         check_force_axes(scenario, plane.normal)
@@ -218,7 +214,28 @@ def _path(scenario: Scenario) -> LinePath | None:
                                            p.ramp_time, p.dwell)  # fmt: skip
 
 
-def _supervisor(scenario: Scenario, approach: Approach414, plane: Plane) -> Supervisor:
+def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Surface:
+    """The workpiece of ``[object]``: its surface meets the approach ``distance`` away."""
+    obj = scenario.object
+    contact = start + obj.distance * direction
+    if obj.shape == "sphere":
+        if obj.radius is None:
+            raise ConfigError("object.shape = 'sphere' needs object.radius [m]")
+        if obj.substrate is not None:
+            raise ConfigError("object.substrate: only a plane can be layered")
+        return Sphere(contact + obj.radius * direction, obj.radius, -direction, obj.stiffness,
+                      obj.damping, friction=obj.friction)  # fmt: skip
+    if obj.radius is not None:
+        raise ConfigError(f"object.radius = {obj.radius} m is for shape = 'sphere', not "
+                          f"{obj.shape!r}")  # fmt: skip
+    sub = obj.substrate
+    return Plane(contact, -direction, obj.stiffness, obj.damping,
+                 layer_depth=sub.depth if sub else None,
+                 inner_stiffness=sub.stiffness if sub else None,
+                 inner_damping=sub.damping if sub else None, friction=obj.friction)  # fmt: skip
+
+
+def _supervisor(scenario: Scenario, approach: Approach414, plane: Surface) -> Supervisor:
     c = scenario.controller
     return Supervisor(
         approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
@@ -252,7 +269,7 @@ def cartesian_controller(
     scenario: Scenario,
     robot: Robot,
     approach: Approach414,
-    plane: Plane,
+    plane: Surface,
     inertia: Callable[[Sample], np.ndarray] | None = None,
 ) -> Controller:
     """A fresh Cartesian CMFFC controller of ``scenario``, behind its guard if enabled.

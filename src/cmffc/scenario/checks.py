@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cmffc.control.damping import critical_damping
-from cmffc.environment import Plane
+from cmffc.environment import Surface
 from cmffc.exceptions import ConfigError, SingularityError
 from cmffc.robot import Robot
 from cmffc.scenario.schema import Scenario
@@ -93,7 +93,7 @@ def _axis_value(value: float | list[float], axis: int) -> float:
     return float(value[axis] if isinstance(value, list) else value)
 
 
-def _loops(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
+def _loops(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Surface,
            settings: Settings) -> list[tuple[AxisLoop, str]]:  # fmt: skip
     """The loops along the object's normal, each with the keys that change it."""
     state = robot.state(q0, np.zeros(robot.n))
@@ -134,7 +134,7 @@ def _loops(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
                       settings.dt), keys + ", object.stiffness, object.damping")]  # fmt: skip
 
 
-def check_numerics(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Plane,
+def check_numerics(scenario: Scenario, robot: Robot, q0: np.ndarray, plane: Surface,
                    settings: Settings) -> str:  # fmt: skip
     """Refuse a run that would blow up for numerical reasons; return the likely physical cause.
 

@@ -90,10 +90,15 @@ class SubstrateSpec(_Strict):
 
 
 class ObjectSpec(_Strict):
-    """The spring–damper object of Eq. (12): a plane facing the approach.
+    """The spring–damper object of Eq. (12): a plane facing the approach, or a sphere.
 
-    ``[object.substrate]`` makes it layered: the stiffness changes at a depth.
+    ``[object.substrate]`` makes a plane layered: the stiffness changes at a depth. A
+    sphere's centre lies on the approach line, ``distance + radius`` from the start tool
+    point, so that the approach meets its top.
     """
+
+    shape: Literal["plane", "sphere"] = _key("the workpiece's shape", default="plane")
+    radius: Positive | None = _key("the sphere's radius (shape = sphere)", "m", default=None)
 
     distance: Positive = _key("gap from the start tool point to the surface, along direction",
                               "m")  # fmt: skip
