@@ -96,7 +96,8 @@ def test_a_sphere_pushes_along_its_local_normal_and_carries_a_frame_along_a_grea
     np.testing.assert_allclose(end, [0.249, 0.0, 0.0], atol=1e-12)  # a quarter circle
     np.testing.assert_allclose(turn @ [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], atol=1e-12)
     assert sphere.balanced_position(np.array([0.0, 0.3, 0.0]), 5.0) == pytest.approx(
-        [0.0, 0.25 - 5e-4, 0.0])
+        [0.0, 0.25 - 5e-4, 0.0]
+    )
 
 
 @pytest.mark.parametrize("case", ["polish-sphere-ur5", "polish-sphere-panda"])

@@ -179,8 +179,11 @@ class Plane:
 
     def along(self, start: np.ndarray, tangent: np.ndarray, distance: float
               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """The point ``distance`` [m] from ``start`` towards ``tangent`` on the surface, and
-        the rotation of the frame carried there (the identity on a plane)."""
+        """A point along the surface, and the rotation of a frame carried there.
+
+        The point lies ``distance`` [m] from ``start`` towards ``tangent``; on a plane the
+        rotation is the identity.
+        """
         t = tangent - (tangent @ self.normal) * self.normal
         out: np.ndarray = start + distance * t / np.linalg.norm(t)
         return out, np.eye(3)
@@ -292,17 +295,22 @@ class Sphere:
         return out
 
     def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
-        """Where the tool point rests while pressing with ``force`` [N], radially below
-        ``reference``."""
+        """Where the tool point rests while pressing with ``force`` [N].
+
+        It lies radially below ``reference``.
+        """
         n = self.surface_normal(reference)
         out: np.ndarray = self.center + (self.radius - self.depth_for(force)) * n
         return out
 
     def along(self, start: np.ndarray, tangent: np.ndarray, distance: float
               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """The point ``distance`` [m] from ``start`` along the great circle towards
-        ``tangent``, at ``start``'s radius, and the rotation that carries ``start``'s
-        normal (and a frame attached to it) there, 3×3."""
+        """A point along the great circle, and the rotation of a frame carried there.
+
+        The point lies ``distance`` [m] from ``start`` along the great circle towards
+        ``tangent``, at ``start``'s radius; the rotation (3×3) carries ``start``'s normal
+        (and a frame attached to it) there.
+        """
         r = start - self.center
         radius = float(np.linalg.norm(r))
         n0 = r / radius
