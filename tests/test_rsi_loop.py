@@ -54,7 +54,7 @@ def wait_for(condition, what: str, timeout: float = 60.0) -> None:
 
 
 def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, duration: float,
-             client_cycle_ms: int | None = None):  # fmt: skip
+             client_cycle_ms: int | None = None, extra: tuple[str, ...] = ()):  # fmt: skip
     """Client and emulator in separate processes over loopback, in lock-step.
 
     The emulator waits for each answer (same packets, physics and code paths otherwise),
@@ -62,7 +62,7 @@ def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, dur
     once the client has said that it listens.
     """
     port = free_port()
-    common = ["--config", config, "--mode", mode, "--lockstep"]
+    common = ["--config", config, "--mode", mode, "--lockstep", *extra]
     client = subprocess.Popen(
         [*CLI, "rsi", scenario, *common, "--cycle", str(client_cycle_ms or cycle_ms),
          "--listen", f"127.0.0.1:{port}", "--stop-after", "2", "--out", str(tmp_path / "c")],
@@ -112,6 +112,26 @@ def test_a_4_ms_session_reproduces_the_simulator_trace(tmp_path):
     reference = simulated(paper.scenario_text("cmffc-critical"), 0.004, 2.5)
     assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
     assert reference.max() > 0.5
+
+
+def test_the_polishing_job_runs_over_rsi_against_the_emulator(tmp_path):
+    # the shipped plane job with a shorter stroke (0.1 m) to keep the test short; the
+    # stroke needs more than the default 50-mm total correction
+    text = paper.scenario_text("polish-plane-ur5").replace("length = 0.2", "length = 0.1")
+    text = text.replace("duration = 7.5", "duration = 5.0")
+    scenario = tmp_path / "polish.toml"
+    scenario.write_text(text)
+    emulator, code, out, data = run_pair(tmp_path, str(scenario), CONFIG_PATH, 4, "absolute",
+                                         5.0, extra=("--max-correction-mm", "250"))  # fmt: skip
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    assert np.all(data["answered"] == 1)
+    t, force = data["t"], data["contact_force"]
+    stroke = (t >= 2.4) & (t <= 4.2)  # inside the stroke (from about 1.8 s to 4.3 s)
+    assert np.sqrt(np.mean((force[stroke] - 10.0) ** 2)) <= 0.03 * 10.0
+    assert force[t >= 1.5].min() > 0.0  # no contact loss once pressing
+    travel = data["actual_x"][-1] - data["actual_x"][0]
+    assert travel == pytest.approx(0.1, abs=0.002)  # the whole stroke, along base x
 
 
 def test_a_client_at_the_wrong_cycle_is_refused(tmp_path):
