@@ -119,6 +119,12 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
           f"{report.out_of_order}, malformed {report.malformed}, "
           f"limited {report.limited}, faults {report.faults}")  # fmt: skip
     print(f"  response time: {report.times.summary()}")
+    if report.limited:
+        print(f"cmffc rsi: warning: {report.limited} corrections were clipped to the limits "
+              f"(per cycle {args.max_speed:g} m/s, total {args.max_correction_mm:g} mm / "
+              f"{args.max_correction_deg:g} deg): the robot did not follow the controller "
+              "there; raise --max-speed or --max-correction-mm/-deg if the motion is meant",
+              flush=True)  # fmt: skip
     if args.out:
         k = min(report.cycles, report.t.size)
         _write(Path(args.out), "rsi-client.csv", {
