@@ -114,3 +114,37 @@ def test_the_shipped_sphere_jobs_meet_their_targets_and_need_gravity_compensatio
     off = build(spec.replace({"sensor.gravity_compensation": False}))
     worse = summarise_path(off.run(), off)
     assert worse.force_rms_error > 10.0 * p.force_rms_error
+
+
+def test_a_cylinder_pushes_from_its_axis_and_a_stroke_follows_a_helix():
+    from cmffc.environment import Cylinder
+
+    cyl = Cylinder([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], 0.2, [0.0, 0.0, 1.0], 1e4, 0.0)
+    force = cyl.force(np.array([0.0, 5.0, 0.19]), np.zeros(3))  # anywhere along the axis
+    np.testing.assert_allclose(force, [0.0, 0.0, 100.0], rtol=1e-12)
+    start = np.array([0.0, 0.0, 0.19])
+    # along the axis: straight, no turn; around it: a circle of the start's radius
+    end, turn = cyl.along(start, np.array([0.0, 1.0, 0.0]), 0.3)
+    np.testing.assert_allclose(end, [0.0, 0.3, 0.19], atol=1e-12)
+    np.testing.assert_allclose(turn, np.eye(3), atol=1e-12)
+    end, turn = cyl.along(start, np.array([1.0, 0.0, 0.0]), 0.19 * np.pi / 2)
+    np.testing.assert_allclose(end, [0.19, 0.0, 0.0], atol=1e-12)
+    # at 45 deg: half of the length along the axis, the rest around it
+    end, _ = cyl.along(start, np.array([1.0, 1.0, 0.0]), 0.1)
+    assert end[1] == pytest.approx(0.1 / np.sqrt(2))
+    assert np.hypot(end[0], end[2]) == pytest.approx(0.19)
+    with pytest.raises(ConfigError, match="perpendicular"):
+        Cylinder([0.0, 0, 0], [0.0, 0.0, 1.0], 0.2, [0.0, 0.0, 1.0], 1e4, 0.0)
+
+
+def test_polishing_a_cylinder_along_a_helix_keeps_the_force_and_the_tool_normal():
+    spec = paper.scenario("polish-sphere-ur5").replace(
+        {"object.shape": "cylinder", "object.axis": [1.0, 1.0, 0.0]})
+    built = build(spec)
+    p = summarise_path(built.run(), built)
+    assert p.force_rms_error <= 0.03 * 10.0
+    assert p.contact_losses == 0
+    assert p.tool_angle_error_max_deg <= 2.0
+    assert p.path_error_rms <= 1e-3
+    with pytest.raises(ConfigError, match="needs object.axis"):
+        build(spec.replace({"object.axis": None}))

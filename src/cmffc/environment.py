@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["Plane", "Sphere", "Surface"]
+__all__ = ["Cylinder", "Plane", "Sphere", "Surface"]
 
 
 @dataclass(frozen=True)
@@ -320,5 +320,77 @@ class Sphere:
         return self.center + rotation @ r, rotation
 
 
-#: A workpiece: a :class:`Plane` or a :class:`Sphere` (the same methods).
-Surface = Plane | Sphere
+class Cylinder(Sphere):
+    r"""A cylindrical workpiece: a :class:`Sphere` whose distance is taken from an axis.
+
+    The penetration of p is :math:`\delta = R - |r|` with r the part of
+    :math:`p - c` perpendicular to the unit axis a, the outward normal :math:`r/|r|`.
+    A stroke follows the surface's geodesic, a helix: along the axis it is straight, around
+    it the frame turns about the axis.
+
+    Args:
+        center: a point of the axis, base frame [m].
+        axis: the axis direction (normalised here), (3,).
+        radius: R [m], > 0.
+        contact_normal: the outward normal at the first contact, perpendicular to the axis.
+        stiffness, damping, friction, slip_speed: as for :class:`Plane`.
+    """
+
+    def __init__(self, center: npt.ArrayLike, axis: npt.ArrayLike, radius: float,
+                 contact_normal: npt.ArrayLike, stiffness: float, damping: float,
+                 friction: float = 0.0, slip_speed: float = 1e-3) -> None:  # fmt: skip
+        a = np.asarray(axis, dtype=float)
+        if a.shape != (3,) or not np.linalg.norm(a) > 1e-9:
+            raise ConfigError(f"cylinder axis = {axis!r}; give a non-zero 3-vector")
+        self.axis = a / np.linalg.norm(a)
+        n = np.asarray(contact_normal, dtype=float)
+        if abs(float(self.axis @ n)) > 1e-6 * np.linalg.norm(n):
+            raise ConfigError("the cylinder's axis must be perpendicular to the approach "
+                              "(the approach meets its side)")  # fmt: skip
+        super().__init__(center, radius, contact_normal, stiffness, damping, friction,
+                         slip_speed)  # fmt: skip
+
+    def _radial(self, position: np.ndarray) -> np.ndarray:
+        r = position - self.center
+        out: np.ndarray = r - (r @ self.axis) * self.axis
+        return out
+
+    def surface_normal(self, position: np.ndarray) -> np.ndarray:
+        """The outward normal at the surface point nearest ``position``, (3,)."""
+        r = self._radial(position)
+        out: np.ndarray = r / max(float(np.linalg.norm(r)), 1e-12)
+        return out
+
+    def penetration(self, position: np.ndarray) -> float:
+        """Depth δ [m] of the tool point below the surface (negative when outside)."""
+        return self.radius - float(np.linalg.norm(self._radial(position)))
+
+    def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
+        """Where the tool point rests while pressing with ``force`` [N] (radially)."""
+        along = float((reference - self.center) @ self.axis)
+        n = self.surface_normal(reference)
+        out: np.ndarray = (self.center + along * self.axis
+                           + (self.radius - self.depth_for(force)) * n)  # fmt: skip
+        return out
+
+    def along(self, start: np.ndarray, tangent: np.ndarray, distance: float
+              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """A point along the helix through ``start`` towards ``tangent``, and the rotation.
+
+        The axial share of the unit tangent moves the point along the axis, the
+        circumferential share turns it (and the frame) about the axis at ``start``'s
+        radius.
+        """
+        r = self._radial(start)
+        radius = float(np.linalg.norm(r))
+        n0 = r / radius
+        t = tangent - (tangent @ n0) * n0
+        t = t / np.linalg.norm(t)
+        axial, around = float(t @ self.axis), float(t @ np.cross(self.axis, n0))
+        rotation = _rotation(self.axis, distance * around / radius)
+        out: np.ndarray = start + (rotation @ r - r) + distance * axial * self.axis
+        return out, rotation
+
+
+#: A workpiece: a :class:`Plane`, :class:`Sphere` or :class:`Cylinder` (the same methods).
+Surface = Plane | Sphere | Cylinder

@@ -13,7 +13,7 @@ from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supe
 from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
-from cmffc.environment import Plane, Sphere, Surface
+from cmffc.environment import Cylinder, Plane, Sphere, Surface
 from cmffc.exceptions import ConfigError, SimulationDiverged
 from cmffc.path import LinePath
 from cmffc.results import SimulationResult
@@ -218,16 +218,24 @@ def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Sur
     """The workpiece of ``[object]``: its surface meets the approach ``distance`` away."""
     obj = scenario.object
     contact = start + obj.distance * direction
-    if obj.shape == "sphere":
+    if obj.shape in ("sphere", "cylinder"):
         if obj.radius is None:
-            raise ConfigError("object.shape = 'sphere' needs object.radius [m]")
+            raise ConfigError(f"object.shape = {obj.shape!r} needs object.radius [m]")
         if obj.substrate is not None:
             raise ConfigError("object.substrate: only a plane can be layered")
-        return Sphere(contact + obj.radius * direction, obj.radius, -direction, obj.stiffness,
-                      obj.damping, friction=obj.friction)  # fmt: skip
-    if obj.radius is not None:
-        raise ConfigError(f"object.radius = {obj.radius} m is for shape = 'sphere', not "
-                          f"{obj.shape!r}")  # fmt: skip
+        center = contact + obj.radius * direction
+        if obj.shape == "sphere":
+            if obj.axis is not None:
+                raise ConfigError("object.axis is for shape = 'cylinder'")
+            return Sphere(center, obj.radius, -direction, obj.stiffness, obj.damping,
+                          friction=obj.friction)  # fmt: skip
+        if obj.axis is None:
+            raise ConfigError("object.shape = 'cylinder' needs object.axis")
+        return Cylinder(center, np.asarray(obj.axis), obj.radius, -direction, obj.stiffness,
+                        obj.damping, friction=obj.friction)  # fmt: skip
+    if obj.radius is not None or obj.axis is not None:
+        raise ConfigError(f"object.radius and object.axis are for a sphere or a cylinder, not "
+                          f"shape = {obj.shape!r}")  # fmt: skip
     sub = obj.substrate
     return Plane(contact, -direction, obj.stiffness, obj.damping,
                  layer_depth=sub.depth if sub else None,

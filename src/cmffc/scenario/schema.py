@@ -90,15 +90,21 @@ class SubstrateSpec(_Strict):
 
 
 class ObjectSpec(_Strict):
-    """The spring–damper object of Eq. (12): a plane facing the approach, or a sphere.
+    """The spring–damper object of Eq. (12): a plane, a sphere or a cylinder.
 
-    ``[object.substrate]`` makes a plane layered: the stiffness changes at a depth. A
-    sphere's centre lies on the approach line, ``distance + radius`` from the start tool
-    point, so that the approach meets its top.
+    A plane faces the approach; ``[object.substrate]`` makes it layered (the stiffness
+    changes at a depth). A sphere's centre (a cylinder's axis) lies on the approach line,
+    ``distance + radius`` from the start tool point, so that the approach meets its top
+    (its side).
     """
 
-    shape: Literal["plane", "sphere"] = _key("the workpiece's shape", default="plane")
-    radius: Positive | None = _key("the sphere's radius (shape = sphere)", "m", default=None)
+    shape: Literal["plane", "sphere", "cylinder"] = _key("the workpiece's shape",
+                                                         default="plane")  # fmt: skip
+    radius: Positive | None = _key("the sphere's or cylinder's radius", "m", default=None)
+    axis: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = _key(
+        "the cylinder's axis direction, perpendicular to direction (shape = cylinder)",
+        default=None,
+    )
 
     distance: Positive = _key("gap from the start tool point to the surface, along direction",
                               "m")  # fmt: skip
