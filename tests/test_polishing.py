@@ -139,7 +139,8 @@ def test_a_cylinder_pushes_from_its_axis_and_a_stroke_follows_a_helix():
 
 def test_polishing_a_cylinder_along_a_helix_keeps_the_force_and_the_tool_normal():
     spec = paper.scenario("polish-sphere-ur5").replace(
-        {"object.shape": "cylinder", "object.axis": [1.0, 1.0, 0.0]})
+        {"object.shape": "cylinder", "object.axis": [1.0, 1.0, 0.0]}
+    )
     built = build(spec)
     p = summarise_path(built.run(), built)
     assert p.force_rms_error <= 0.03 * 10.0
