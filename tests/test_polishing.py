@@ -149,3 +149,13 @@ def test_polishing_a_cylinder_along_a_helix_keeps_the_force_and_the_tool_normal(
     assert p.path_error_rms <= 1e-3
     with pytest.raises(ConfigError, match=r"needs object\.axis"):
         build(spec.replace({"object.axis": None}))
+
+
+def test_cmffc_simulate_draws_the_stroke_of_a_polishing_job(tmp_path, capsys):
+    from cmffc.cli import main
+
+    assert main(["simulate", "polish-plane-ur5", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "force_rms_error" in out
+    assert "tool_angle_error_max_deg" in out
+    assert (tmp_path / "polish-plane-ur5-path.png").stat().st_size > 10_000

@@ -132,6 +132,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     with staging(out) as tmp:
         result.to_csv(tmp / f"{name}.csv")
         save_figure(result.plot(), tmp / f"{name}.png")
+        if spec.path is not None:
+            from cmffc.plotting import plot_path
+
+            save_figure(plot_path(result, built), tmp / f"{name}-path.png")
     summary = summarise(result)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
@@ -147,7 +151,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if diagnostics.damping_floored:
         print("warning: the critical damping was below its floor and raised in "
               f"{diagnostics.damping_floored} samples")  # fmt: skip
-    print(f"wrote {out / (name + '.csv')} and {out / (name + '.png')}")
+    figures = f"{out / (name + '.png')}" + (f", {out / (name + '-path.png')}" if spec.path else "")
+    print(f"wrote {out / (name + '.csv')} and {figures}")
     return 0
 
 

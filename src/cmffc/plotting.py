@@ -167,6 +167,46 @@ def _log_spaced(values: np.ndarray) -> bool:
     return bool(np.all(values > 0) and values.max() / values.min() >= 100.0)
 
 
+def plot_path(result: SimulationResult, built: Any) -> Any:
+    """A stroke along the surface, drawn twice; returns the figure.
+
+    Left: the force against the distance travelled; right: the path in 3-D coloured by
+    the force. ``built`` is the run's :class:`~cmffc.scenario.Built` (a scenario with a ``[path]``).
+    """
+    plt = _pyplot()
+    supervisor = getattr(built.controller, "supervisor", None)
+    path = getattr(supervisor, "path", None)
+    if supervisor is None or path is None:
+        raise ValueError("plot_path: the scenario has no [path]")
+    inside = (result.t >= supervisor.path_start) & (
+        result.t <= supervisor.path_start + path.duration)  # fmt: skip
+    points = result.position[inside]
+    force = result.contact_force[inside]
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    travelled = np.concatenate(([0.0], np.cumsum(steps)))
+    fig = plt.figure(figsize=(9.6, 3.8), layout="constrained")
+    ax = fig.add_subplot(1, 2, 1)
+    ax.plot(travelled * 1e3, force, label="contact force")
+    ax.axhline(result.desired_force, color="k", ls=":", lw=1,
+               label=f"desired {result.desired_force:g} N")  # fmt: skip
+    ax.set_xlabel("distance along the path [mm]")
+    ax.set_ylabel("contact force along the normal [N]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    drawn = ax3.scatter(*(points.T * 1e3), c=force, s=4, cmap="viridis")
+    ax3.set_xlabel("x [mm]")
+    ax3.set_ylabel("y [mm]")
+    ax3.set_zlabel("z [mm]")
+    middle = 0.5 * (points.max(axis=0) + points.min(axis=0)) * 1e3
+    half = 0.5 * max(float(np.ptp(points, axis=0).max()) * 1e3, 1.0)
+    for setter, m in zip((ax3.set_xlim, ax3.set_ylim, ax3.set_zlim), middle, strict=True):
+        setter(m - half, m + half)  # equal scales: the path's shape as it is
+    fig.colorbar(drawn, ax=ax3, shrink=0.7, label="contact force [N]")
+    fig.suptitle(f"{result.name}: the stroke", fontsize=10)
+    return fig
+
+
 def plot_sweep(frame: Any, metric: str, keys: Sequence[str]) -> Any:
     """A sweep's ``metric`` over its varied keys; returns the figure.
 
