@@ -277,7 +277,8 @@ class Supervisor:
         phase = Phase(FORCE, selection, CartesianReference(position, start.rotation, vel, acc))
         if r >= 1.0:  # the switch is over: from now on the phase is constant (or a stroke)
             self._settled = phase
-            self.path_start = t + (self.path.dwell if self.path is not None else 0.0)
+            if self.path is not None:  # no path: path_start stays infinite
+                self.path_start = t + self.path.dwell
             return self._along_path(t, phase)
         return phase
 
