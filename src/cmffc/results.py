@@ -38,9 +38,10 @@ class SimulationResult:
             outward normal [N], ≥ 0, (samples,).
         normal: the object's outward normal (base frame, unit), (3,): the axis of
             ``contact_force``.
-        damping: desired damping in use per base axis [N·s/m; N·m·s/rad], (samples, 6).
-        selection: the selection weights S per base axis (1 compliance … 0 force),
-            (samples, 6).
+        damping: desired damping in use per base axis [N·s/m; N·m·s/rad], (samples, 6)
+            (per task axis when the model ran in a task frame: ``meta["frame"] == "task"``).
+        selection: the selection weights S per base (or task) axis (1 compliance … 0
+            force), (samples, 6).
         mode: the supervisor's mode per sample.
         command_position: commanded tool point [m], (samples, 3); NaN for a torque or a
             joint command.

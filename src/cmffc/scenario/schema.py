@@ -162,12 +162,13 @@ class ControllerSpec(_Strict):
     )
     object_model: ObjectModelSpec | None = _key(
         "the object the critical and tuned damping assume (default: the true [object]); "
-        "adaptive's prior (default Km 1e5 N/m, Bm 1e3 N·s/m)",
+        "adaptive's prior and the stiffest object it expects (default prior Km 1e6 N/m, "
+        "Bm 1e4 N·s/m; given, it also caps the push into the object)",
         default=None,
     )
     desired_force: Positive = _key("desired contact force Fd, pressing on the object", "N")
-    stiffness: PerAxis = _key("desired stiffness Kd: one value or six (x, y, z, rx, ry, rz)",
-                              "N/m; N·m/rad")  # fmt: skip
+    stiffness: PerAxis = _key("desired stiffness Kd: one value or six (x, y, z, rx, ry, rz "
+                              "of task_frame)", "N/m; N·m/rad")  # fmt: skip
     damping: PerAxis = _key("desired damping Bd: one value or six", "N·s/m; N·m·s/rad")
     force_gain: PerAxis = _key("force feedback gain Kf: one value or six", "1")
     force_axes: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1)] = _key(
