@@ -159,3 +159,29 @@ def test_cmffc_simulate_draws_the_stroke_of_a_polishing_job(tmp_path, capsys):
     assert "force_rms_error" in out
     assert "tool_angle_error_max_deg" in out
     assert (tmp_path / "polish-plane-ur5-path.png").stat().st_size > 10_000
+
+
+def test_a_runtime_target_drives_the_tool_along_the_surface_and_changes_the_force():
+    from cmffc.simulate import simulate
+
+    spec = paper.scenario("polish-plane-ur5").replace({"path": None,
+                                                        "simulation.duration": 5.0})  # fmt: skip
+    built = build(spec)
+    start = built.robot.pose(built.q0)
+    tangent = np.array([1.0, 0.0, 0.0])  # in the tilted plane (its normal has no x)
+
+    def targets(t):  # an external planner: after 2 s, 30 mm along x and 15 N
+        if t < 2.0:
+            return None, None
+        pose = start.copy()
+        pose[:3, 3] = start[:3, 3] + 0.03 * min(1.0, (t - 2.0) / 1.0) * tangent
+        return pose, np.concatenate((15.0 * built.plane.normal, np.zeros(3)))
+
+    r = simulate(built.robot, built.plane, built.controller, built.q0, servo=built.servo,
+                 settings=built.settings, sensor=built.sensor, targets=targets)  # fmt: skip
+    late = r.t >= 4.0
+    assert np.mean(r.contact_force[late]) == pytest.approx(15.0, rel=0.01)
+    moved = (r.position[-1] - r.position[np.searchsorted(r.t, 2.0)]) @ tangent
+    assert moved == pytest.approx(0.03, abs=0.001)
+    with pytest.raises(ConfigError, match="only a force along the normal"):
+        built.controller.set_target(wrench=[1.0, 0, 0, 0, 0, 0])

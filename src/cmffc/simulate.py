@@ -139,6 +139,7 @@ def simulate(
     settings: Settings | None = None,
     name: str = "simulation",
     sensor: Sensor | Any | None = None,
+    targets: Callable[[float], tuple[Any, Any]] | None = None,
 ) -> SimulationResult:
     """Run the closed loop from rest at ``q0`` [rad] and log every sample.
 
@@ -155,6 +156,8 @@ def simulate(
             an object with ``read(t, wrench, pose)`` (and ``reset()``) is given the tool
             pose too (:class:`cmffc.sensor.SensorPipeline`). The log keeps the true
             contact force.
+        targets: a runtime target stream: ``targets(t)`` returns ``(pose, wrench)`` (either
+            may be None), passed to ``controller.set_target`` before each step.
     """
     settings = settings or Settings()
     plant = Plant(robot, plane)
@@ -178,6 +181,9 @@ def simulate(
         sample = Sample(t, q, qd, reading)
         if k == 0:
             controller.reset(sample)
+        if targets is not None:
+            pose_target, wrench_target = targets(t)
+            controller.set_target(pose_target, wrench_target)  # type: ignore[attr-defined]
         command = controller.step(sample)
         local = None
         if curved:  # log the force along the local normal, not the first contact's

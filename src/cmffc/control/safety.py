@@ -129,6 +129,10 @@ class Guard:
         """The inner controller's supervisor."""
         return getattr(self.controller, "supervisor", None)
 
+    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None) -> None:
+        """Pass a runtime target to the inner controller (its commands stay guarded)."""
+        self.controller.set_target(pose, wrench)  # type: ignore[attr-defined]
+
     def diagnostics(self) -> Diagnostics:
         """The inner controller's diagnostics with the guard's counts and events added."""
         inner = self.controller.diagnostics()

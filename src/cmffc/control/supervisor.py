@@ -183,6 +183,7 @@ class Supervisor:
         self._settled: Phase | None = None
         #: when the path's stroke starts [s] (set when the switch ends)
         self.path_start = math.inf
+        self._target: np.ndarray | None = None
         #: the translation axes whose compliance offset the switch took over (3,), or None:
         #: the controller sets its X to zero there
         self.transferred: np.ndarray | None = None
@@ -282,12 +283,62 @@ class Supervisor:
             return self._along_path(t, phase)
         return phase
 
+    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None) -> None:
+        """A runtime target from outside (an external planner, user code, a stream).
+
+        Args:
+            pose: the tool's target pose, 4×4, base frame [m]. Once the force mode has
+                settled, the desired position follows its part along the surface (the
+                normal stays force-controlled) and the desired orientation its rotation.
+                Before that, the approach governs and the target waits.
+            wrench: the desired wrench on the tool [N; N·m], (6,), base frame: only a force
+                along the current normal is allowed (its size is the new Fd, > the
+                contact threshold); a tangential force or a moment is refused.
+
+        Raises:
+            ConfigError: a pose that is not a finite rigid transform, or a wrench that is
+                not a force along the normal.
+        """
+        if wrench is not None:
+            w = np.asarray(wrench, dtype=float)
+            if w.shape != (6,) or not np.all(np.isfinite(w)):
+                raise ConfigError(f"target wrench = {wrench!r}; give 6 finite numbers [N; N m]")
+            n = self.desired_wrench[:3] / self.desired_force
+            force = float(w[:3] @ n)
+            off = float(np.linalg.norm(w[:3] - force * n)) + float(np.linalg.norm(w[3:]))
+            if off > 1e-6 * max(1.0, abs(force)):
+                raise ConfigError(f"target wrench {np.round(w, 4).tolist()}: only a force along "
+                                  f"the normal {np.round(n, 4).tolist()} is controlled; drop "
+                                  "its tangential force and moment")  # fmt: skip
+            if not force > self.contact_threshold:
+                raise ConfigError(
+                    f"target force {force:g} N along the normal; it must exceed the contact "
+                    f"threshold {self.contact_threshold:g} N"
+                )
+            self.desired_force = force
+            self.desired_wrench[:3] = force * n
+        if pose is not None:
+            p = np.asarray(pose, dtype=float)
+            rotation = p[:3, :3] if p.shape == (4, 4) else np.zeros((3, 3))
+            if p.shape != (4, 4) or not np.all(np.isfinite(p)) or not np.allclose(
+                    rotation @ rotation.T, np.eye(3), atol=1e-6):  # fmt: skip
+                raise ConfigError("target pose: give a finite 4x4 rigid transform [m]")
+            self._target = p.copy()
+
     def _along_path(self, t: float, rest: Phase) -> Phase:
         """The settled phase, moved along the path on the surface once its dwell is over.
 
         On a curved surface the rotation that carries the rest point's normal along the
         path turns the desired orientation, the task frame and the desired wrench with it.
+        A runtime target (:meth:`set_target`) takes the place of the path.
         """
+        if self._target is not None:
+            d = rest.desired
+            n = self.desired_wrench[:3] / self.desired_force
+            shift = self._target[:3, 3] - d.position
+            position = d.position + shift - (shift @ n) * n  # along the surface only
+            return Phase(FORCE, rest.selection, CartesianReference(
+                position, self._target[:3, :3].copy(), np.zeros(6), np.zeros(6)))  # fmt: skip
         if self.path is None or t <= self.path_start:
             return rest
         shift, velocity, acceleration = self.path(t - self.path_start)
