@@ -207,7 +207,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     rsi.add_argument("--force-sign", type=float, default=1.0,
                      help="-1 if the sensor reports the force on the object (Net F/T)")  # fmt: skip
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
-    rsi.add_argument("--force-frame", default="base", help="'base' or 'tool'")
+    rsi.add_argument(
+        "--force-frame", default="base", help="'base', 'tool' or 'sensor' (= the tool frame)"
+    )
     rsi.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
     rsi.add_argument(
         "--stop-after",

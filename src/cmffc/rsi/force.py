@@ -31,8 +31,9 @@ class TagForce:
         config: the RSI configuration; its first non-internal six-value ``SEND`` element
             is the force unless ``name`` is given.
         name: the element's name.
-        frame: ``"base"`` if the values are in the base frame, ``"tool"`` if in the tool
-            frame (then rotated with the measured tool orientation).
+        frame: ``"base"`` if the values are in the base frame, ``"tool"`` (or
+            ``"sensor"``: cmffc's sensor frame is the tool frame) if in the tool frame (then
+            rotated with the measured tool orientation).
     """
 
     def __init__(self, config: RsiConfig, name: str | None = None, frame: str = "base") -> None:
@@ -43,9 +44,9 @@ class TagForce:
                 "(e.g. FT.Fx ... FT.Mz) or use --force-source udp:HOST:PORT"
             )
         config.require_send(self.name, "the force reading")
-        if frame not in ("base", "tool"):
-            raise ConfigError(f"--force-frame {frame!r}; use 'base' or 'tool'")
-        self.frame = frame
+        if frame not in ("base", "tool", "sensor"):
+            raise ConfigError(f"--force-frame {frame!r}; use 'base', 'tool' or 'sensor'")
+        self.frame = "tool" if frame == "sensor" else frame
 
     def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
         """The reading from the packet (None if the packet lacks it)."""
