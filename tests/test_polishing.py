@@ -185,3 +185,55 @@ def test_a_runtime_target_drives_the_tool_along_the_surface_and_changes_the_forc
     assert moved == pytest.approx(0.03, abs=0.001)
     with pytest.raises(ConfigError, match="only a force along the normal"):
         built.controller.set_target(wrench=[1.0, 0, 0, 0, 0, 0])
+
+
+def test_a_raster_is_strokes_from_rest_to_rest_and_a_waypoint_file_is_read(tmp_path):
+    from cmffc.path import raster
+
+    path = raster([1.0, 0, 0], [0, 1.0, 0], 0.1, 3, 0.02, 0.05, 0.5, dwell=0.0)
+    np.testing.assert_allclose(path.points[-1], [0.1, 0.04, 0.0])
+    assert len(path.points) == 6  # 3 strokes and 2 steps across, from the origin
+    # every waypoint is reached at rest, and the speed never exceeds the cruising one
+    for start in path._starts[1:]:
+        _, velocity, _ = path(float(start))
+        assert np.linalg.norm(velocity) < 1e-9
+    ts = np.linspace(0.0, path.duration, 5001)
+    assert max(np.linalg.norm(path(t)[1]) for t in ts) <= 0.05 + 1e-12
+    # the short steps across (20 mm < 0.05 m/s x 0.5 s) are slowed so that they can stop
+    assert path._speeds[1] == pytest.approx(0.02 / 0.5)
+    csv = tmp_path / "points.csv"
+    csv.write_text("u,v\n0.05,0.0\n0.05,0.02\n0.0,0.02\n")
+    job = tmp_path / "job.toml"
+    text = paper.scenario_text("polish-plane-ur5").replace(
+        "direction = [1.0, 0.0, 0.0]\nlength = 0.2",
+        'shape = "waypoints"\nfile = "points.csv"\ndirection = [1.0, 0.0, 0.0]',
+    )
+    job.write_text(text.replace("duration = 7.5", "duration = 6.0"))
+    from cmffc.scenario import load
+
+    spec, folder = load(job)
+    built = build(spec, folder)
+    r = built.run()
+    p = summarise_path(r, built)
+    assert p.contact_losses == 0
+    assert p.force_rms_error <= 0.03 * 10.0
+    assert p.path_error_rms <= 1e-3
+    # the tool came back to 20 mm across the first stroke's start
+    start = np.searchsorted(r.t, built.controller.supervisor.path_start)
+    u = built.controller.supervisor.path.direction
+    v = np.cross(-built.plane.normal, u)
+    moved = r.position[-1] - r.position[start]
+    assert moved @ u == pytest.approx(0.0, abs=1e-3)
+    assert moved @ v == pytest.approx(0.02, abs=1e-3)
+
+
+def test_a_raster_on_the_sphere_keeps_the_force():
+    spec = paper.scenario("polish-sphere-ur5").replace({
+        "path.shape": "raster", "path.length": 0.1, "path.rows": 3, "path.spacing": 0.02,
+        "simulation.duration": 12.0})  # fmt: skip
+    built = build(spec)
+    p = summarise_path(built.run(), built)
+    assert p.contact_losses == 0
+    assert p.force_rms_error <= 0.03 * 10.0
+    assert p.tool_angle_error_max_deg <= 2.0
+    assert p.path_error_rms <= 1e-3

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["LinePath"]
+__all__ = ["LinePath", "Path", "WaypointPath", "raster"]
 
 
 def _ramp(r: float) -> tuple[float, float, float]:
@@ -103,3 +103,130 @@ class LinePath:
             s, sd, sdd = self.length, 0.0, 0.0
         d = self.direction
         return s * d, sd * d, sdd * d
+
+
+def _stroke(length: float, speed: float, ramp: float, t: float) -> tuple[float, float, float]:
+    """Distance, speed and acceleration at ``t`` of a stop-to-stop smooth stroke."""
+    total = length / speed + ramp
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t < ramp:
+        a, b, c = _ramp(t / ramp)
+        return speed * ramp * a, speed * b, speed / ramp * c
+    if t <= total - ramp:
+        return 0.5 * speed * ramp + speed * (t - ramp), speed, 0.0
+    if t < total:
+        a, b, c = _ramp((total - t) / ramp)
+        return length - speed * ramp * a, speed * b, -speed / ramp * c
+    return length, 0.0, 0.0
+
+
+@dataclass(frozen=True)
+class WaypointPath:
+    """Straight strokes between waypoints on the surface, each from rest to rest.
+
+    Waypoints are displacements from the rest point in the surface's tangent plane,
+    base frame (3,) each, the first being the origin. Each segment is a smooth stroke
+    (as :class:`LinePath`) at ``speed``, slower where a segment is shorter than
+    ``speed · ramp_time`` (so that it can start and stop). A raster is a waypoint path:
+    :func:`raster`.
+
+    Attributes:
+        points: the waypoints (N, 3) [m], the first (0, 0, 0).
+        speed: the cruising speed [m/s], > 0.
+        ramp_time: the time to reach the speed, and to stop [s], > 0.
+        dwell: the time in force mode before the path starts [s], ≥ 0.
+    """
+
+    points: np.ndarray
+    speed: float
+    ramp_time: float
+    dwell: float = 0.5
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3 or len(p) < 2 or not np.all(np.isfinite(p)):
+            raise ConfigError("path waypoints: give at least 2 finite points (N, 3) [m]")
+        object.__setattr__(self, "points", p - p[0])
+        for name in ("speed", "ramp_time"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"path {name} = {value!r}; it must be finite and > 0")
+        if not (math.isfinite(self.dwell) and self.dwell >= 0):
+            raise ConfigError(f"path dwell = {self.dwell!r} s; it must be finite and >= 0")
+        lengths = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        if np.any(lengths <= 0.0):
+            raise ConfigError("path waypoints: two consecutive waypoints coincide")
+        speeds = np.minimum(self.speed, lengths / self.ramp_time)
+        times = lengths / speeds + self.ramp_time
+        object.__setattr__(self, "_lengths", lengths)
+        object.__setattr__(self, "_speeds", speeds)
+        object.__setattr__(self, "_starts", np.concatenate(([0.0], np.cumsum(times))))
+
+    @property
+    def direction(self) -> np.ndarray:
+        """The first segment's direction (the task frame's x), (3,)."""
+        d = self.points[1] - self.points[0]
+        out: np.ndarray = d / np.linalg.norm(d)
+        return out
+
+    @property
+    def duration(self) -> float:
+        """The path's duration [s] (without the dwell)."""
+        return float(self._starts[-1])  # type: ignore[attr-defined]
+
+    def on_plane(self, normal: npt.ArrayLike) -> WaypointPath:
+        """This path with its waypoints projected onto the plane of ``normal``."""
+        n = np.asarray(normal, dtype=float)
+        n = n / np.linalg.norm(n)
+        points = self.points - np.outer(self.points @ n, n)
+        return WaypointPath(points, self.speed, self.ramp_time, self.dwell)
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Displacement [m], velocity [m/s] and acceleration [m/s²] at ``t`` [s]."""
+        starts = self._starts  # type: ignore[attr-defined]
+        i = int(np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.points) - 2))
+        a, b = self.points[i], self.points[i + 1]
+        length = float(self._lengths[i])  # type: ignore[attr-defined]
+        s, sd, sdd = _stroke(length, float(self._speeds[i]), self.ramp_time,  # type: ignore[attr-defined]
+                             t - float(starts[i]))  # fmt: skip
+        d = (b - a) / length
+        return a + s * d, sd * d, sdd * d
+
+
+def raster(
+    direction: npt.ArrayLike,
+    across: npt.ArrayLike,
+    length: float,
+    rows: int,
+    spacing: float,
+    speed: float,
+    ramp_time: float,
+    dwell: float = 0.5,
+) -> WaypointPath:
+    """A zig-zag from the rest point: ``rows`` strokes, each stroke and step rest to rest.
+
+    The strokes are ``length`` [m] long along ``direction`` and ``spacing`` [m] apart
+    along ``across``.
+
+    Raises:
+        ConfigError: fewer than 1 row, or a spacing that is not > 0.
+    """
+    if not (isinstance(rows, int) and rows >= 1):
+        raise ConfigError(f"path rows = {rows!r}; it must be a whole number >= 1")
+    if not (math.isfinite(spacing) and spacing > 0):
+        raise ConfigError(f"path spacing = {spacing!r} m; it must be finite and > 0")
+    u = np.asarray(direction, dtype=float)
+    v = np.asarray(across, dtype=float)
+    u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
+    points = [np.zeros(3)]
+    for row in range(rows):
+        end = (length if row % 2 == 0 else 0.0) * u + row * spacing * v
+        points.append(end)
+        if row + 1 < rows:
+            points.append(end + spacing * v)
+    return WaypointPath(np.array(points), speed, ramp_time, dwell)
+
+
+#: A path along the surface: a straight stroke or strokes between waypoints.
+Path = LinePath | WaypointPath

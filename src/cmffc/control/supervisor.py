@@ -46,7 +46,7 @@ import numpy as np
 from cmffc.control.types import Mode
 from cmffc.environment import Surface
 from cmffc.exceptions import ConfigError
-from cmffc.path import LinePath
+from cmffc.path import Path
 from cmffc.spatial import CartesianReference
 from cmffc.trajectory import Approach414
 
@@ -123,7 +123,7 @@ class Supervisor:
         max_switch_time: float = 0.5,
         target: str = "balanced",
         transfer: bool = False,
-        path: LinePath | None = None,
+        path: Path | None = None,
         task_rotation: np.ndarray | None = None,
     ) -> None:
         if not (np.isfinite(desired_force) and desired_force > 0):
@@ -342,9 +342,12 @@ class Supervisor:
         if self.path is None or t <= self.path_start:
             return rest
         shift, velocity, acceleration = self.path(t - self.path_start)
-        distance = float(shift @ self.path.direction)
+        distance = float(np.linalg.norm(shift))
         d = rest.desired
-        position, turn = self.plane.along(d.position, self.path.direction, distance)
+        if distance > 0.0:  # the displacement, mapped onto the surface from the rest point
+            position, turn = self.plane.along(d.position, shift / distance, distance)
+        else:
+            position, turn = d.position.copy(), np.eye(3)
         if self._task0 is not None:
             self.task_rotation = turn @ self._task0
         self.desired_wrench[:3] = self.desired_force * (turn @ self.plane.normal)

@@ -15,7 +15,8 @@ from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
 from cmffc.environment import Cylinder, Plane, Sphere, Surface
 from cmffc.exceptions import ConfigError, SimulationDiverged
-from cmffc.path import LinePath
+from cmffc.path import LinePath, WaypointPath, raster
+from cmffc.path import Path as Path_
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot
 from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
@@ -149,7 +150,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
                           "the object's normal is task axis 2; include it")  # fmt: skip
     check_reachable(robot, q0, approach, scenario, plane.depth_for(10.0 * c.desired_force))
     hcc = c.type == "hcc"
-    supervisor = _supervisor(scenario, approach, plane)
+    supervisor = _supervisor(scenario, approach, plane, folder)
     critical = _critical(scenario, direction)
     sim = scenario.simulation
     gains: dict[str, Any] = {"stiffness": c.stiffness, "damping": c.damping,
@@ -167,7 +168,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
         controller = Hcc(robot, supervisor, critical=critical, **gains)
     elif c.type == "cmffc":
         servo = _servo(scenario.servo, robot, c.type)
-        controller = cartesian_controller(scenario, robot, approach, plane)
+        controller = cartesian_controller(scenario, robot, approach, plane, folder=folder)
     else:
         servo = _servo(scenario.servo, robot, c.type)
         controller = JointCmffc(robot, supervisor, dt=sim.dt, critical=critical, **gains)
@@ -208,10 +209,55 @@ def task_rotation(scenario: Scenario, normal: np.ndarray) -> np.ndarray | None:
     raise AssertionError("unreachable: base x or y is off any normal")  # pragma: no cover
 
 
-def _path(scenario: Scenario) -> LinePath | None:
+def _path(scenario: Scenario, normal: np.ndarray, folder: Path | None) -> Path_ | None:
+    """The ``[path]`` of ``scenario`` on the surface of ``normal`` (at the first contact)."""
     p = scenario.path
-    return None if p is None else LinePath(np.asarray(p.direction), p.length, p.speed,
-                                           p.ramp_time, p.dwell)  # fmt: skip
+    if p is None:
+        return None
+    direction = np.asarray(p.direction, dtype=float)
+    if p.shape == "waypoints":
+        if p.file is None:
+            raise ConfigError("path.shape = 'waypoints' needs path.file (a CSV of u, v [m])")
+        uv = _waypoints((folder or Path.cwd()) / p.file)
+    else:
+        if p.length is None:
+            raise ConfigError(f"path.shape = {p.shape!r} needs path.length [m]")
+        if p.shape == "line":
+            return LinePath(direction, p.length, p.speed, p.ramp_time, p.dwell)
+        if p.spacing is None:
+            raise ConfigError("path.shape = 'raster' needs path.spacing [m]")
+        uv = None
+    n = np.asarray(normal, dtype=float)
+    u = direction - (direction @ n) * n
+    if not np.linalg.norm(u) > 1e-6:
+        raise ConfigError("path direction is along the object's normal; give one along "
+                          "the surface")  # fmt: skip
+    u = u / np.linalg.norm(u)
+    v = np.cross(-n, u)  # the task frame's y: z into the surface, x along u
+    if uv is None:  # a raster: length and spacing were checked above
+        return raster(u, v, float(p.length or 0.0), p.rows, float(p.spacing or 0.0), p.speed,
+                      p.ramp_time, p.dwell)  # fmt: skip
+    return WaypointPath(np.outer(uv[:, 0], u) + np.outer(uv[:, 1], v), p.speed, p.ramp_time,
+                        p.dwell)  # fmt: skip
+
+
+def _waypoints(path: Path) -> np.ndarray:
+    """The (N, 2) waypoints u, v [m] of a CSV file, the origin prepended if missing."""
+    import csv
+
+    if not path.is_file():
+        raise ConfigError(f"path.file {str(path)!r} does not exist")
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or not {"u", "v"} <= set(rows[0]):
+        raise ConfigError(f"{path}: a waypoint file needs the columns u, v [m]")
+    try:
+        uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
+    except (TypeError, ValueError):
+        raise ConfigError(f"{path}: a waypoint is not a number") from None
+    if np.linalg.norm(uv[0]) > 0.0:
+        uv = np.vstack([[0.0, 0.0], uv])
+    return uv
 
 
 def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Surface:
@@ -243,7 +289,8 @@ def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Sur
                  inner_damping=sub.damping if sub else None, friction=obj.friction)  # fmt: skip
 
 
-def _supervisor(scenario: Scenario, approach: Approach414, plane: Surface) -> Supervisor:
+def _supervisor(scenario: Scenario, approach: Approach414, plane: Surface,
+                folder: Path | None = None) -> Supervisor:  # fmt: skip
     c = scenario.controller
     return Supervisor(
         approach, plane, c.desired_force, force_axes=tuple(c.force_axes),
@@ -253,7 +300,8 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Surface) -> Su
         switch_time=None if c.switch_time == "auto" else float(c.switch_time),
         target="rest" if c.damping_policy == "adaptive" else "balanced",
         transfer=c.switch_transfer == "offset",
-        path=_path(scenario), task_rotation=task_rotation(scenario, plane.normal),
+        path=_path(scenario, plane.normal, folder),
+        task_rotation=task_rotation(scenario, plane.normal),
     )  # fmt: skip
 
 
@@ -279,11 +327,13 @@ def cartesian_controller(
     approach: Approach414,
     plane: Surface,
     inertia: Callable[[Sample], np.ndarray] | None = None,
+    folder: Path | None = None,
 ) -> Controller:
     """A fresh Cartesian CMFFC controller of ``scenario``, behind its guard if enabled.
 
     ``inertia`` is passed to :class:`~cmffc.control.cmffc.CartesianCmffc` (a reduced
-    model of the loop freezes Mx at the contact pose).
+    model of the loop freezes Mx at the contact pose); ``folder`` is where the scenario's
+    relative paths (a waypoint file) resolve (default: the working directory).
     """
     c = scenario.controller
     direction = -plane.normal
@@ -294,7 +344,7 @@ def cartesian_controller(
         policy = adaptive_policy(scenario, robot, approach)
     else:
         policy = _critical(scenario, direction)
-    cmffc = CartesianCmffc(robot, _supervisor(scenario, approach, plane),
+    cmffc = CartesianCmffc(robot, _supervisor(scenario, approach, plane, folder),
                            dt=scenario.simulation.dt, critical=policy,
                            inertia=inertia, stiffness=c.stiffness, damping=c.damping,
                            force_gain=c.force_gain)  # fmt: skip

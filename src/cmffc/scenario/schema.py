@@ -290,12 +290,24 @@ class SensorSpec(_Strict):
 
 
 class PathSpec(_Strict):
-    """A stroke along the surface under force (:class:`cmffc.path.LinePath`)."""
+    """A path along the surface under force (:mod:`cmffc.path`).
 
+    ``shape = "line"``: one stroke of ``length``; ``"raster"``: ``rows`` strokes of
+    ``length``, ``spacing`` apart (a zig-zag); ``"waypoints"``: strokes between the points
+    of a CSV file (``file``, columns u, v [m] from the rest point, u along ``direction``,
+    v across it on the surface). Each stroke starts and stops smoothly.
+    """
+
+    shape: Literal["line", "raster", "waypoints"] = _key("the path's kind", default="line")
     direction: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
-        "the stroke's direction in the base frame (projected onto the surface)"
+        "the first stroke's direction (u) in the base frame (projected onto the surface)"
     )
-    length: Positive = _key("the stroke's length", "m")
+    length: Positive | None = _key("a stroke's length (line, raster)", "m", default=None)
+    rows: Annotated[int, Field(ge=1)] = _key("strokes of a raster", default=1)
+    spacing: Positive | None = _key("the distance between a raster's strokes", "m",
+                                    default=None)  # fmt: skip
+    file: str | None = _key("CSV of waypoints u, v [m] (waypoints; relative to the scenario "
+                            "file)", default=None)  # fmt: skip
     speed: Positive = _key("the tangential cruising speed", "m/s")
     ramp_time: Positive = _key("time to reach the speed, and to stop", "s", default=0.5)
     dwell: NonNegative = _key("time in force mode before the stroke starts", "s", default=0.5)
