@@ -223,7 +223,10 @@ class Sphere:
         radius: R [m], > 0.
         contact_normal: the outward normal at the first contact (the approach comes along
             its opposite), (3,).
-        stiffness, damping, friction, slip_speed: as for :class:`Plane`.
+        stiffness: :math:`K_m` [N/m], > 0.
+        damping: :math:`B_m` [N·s/m], ≥ 0.
+        friction: Coulomb's μ ≥ 0 (as for :class:`Plane`).
+        slip_speed: the friction's regularising slip speed [m/s], > 0.
     """
 
     layer_depth = None
@@ -333,7 +336,10 @@ class Cylinder(Sphere):
         axis: the axis direction (normalised here), (3,).
         radius: R [m], > 0.
         contact_normal: the outward normal at the first contact, perpendicular to the axis.
-        stiffness, damping, friction, slip_speed: as for :class:`Plane`.
+        stiffness: :math:`K_m` [N/m], > 0.
+        damping: :math:`B_m` [N·s/m], ≥ 0.
+        friction: Coulomb's μ ≥ 0 (as for :class:`Plane`).
+        slip_speed: the friction's regularising slip speed [m/s], > 0.
     """
 
     def __init__(self, center: npt.ArrayLike, axis: npt.ArrayLike, radius: float,
