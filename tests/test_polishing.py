@@ -237,3 +237,26 @@ def test_a_raster_on_the_sphere_keeps_the_force():
     assert p.force_rms_error <= 0.03 * 10.0
     assert p.tool_angle_error_max_deg <= 2.0
     assert p.path_error_rms <= 1e-3
+
+
+def test_a_circle_leaves_along_its_direction_closes_and_is_polished_on_the_plane():
+    from cmffc.path import CirclePath
+
+    u, v = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    circle = CirclePath(u, v, 0.04, 0.05, 0.5, dwell=0.0)
+    end = circle(circle.duration)[0]
+    assert np.linalg.norm(end) < 1e-12  # back at the start
+    half = circle(0.5 * circle.duration)[0]
+    assert half == pytest.approx([0.0, 0.08, 0.0], abs=1e-9)  # the far side: 2 r across
+    _, velocity, _ = circle(0.25)
+    assert velocity[1] >= 0.0  # it turns towards v
+    with pytest.raises(ConfigError, match="circle's length"):
+        CirclePath(u, v, 0.001, 0.05, 0.5)
+    spec = paper.scenario("polish-plane-ur5").replace(
+        {"path.shape": "circle", "path.radius": 0.04, "simulation.duration": 8.5}
+    )
+    built = build(spec)
+    p = summarise_path(built.run(), built)
+    assert p.contact_losses == 0
+    assert p.force_rms_error <= 0.03 * 10.0
+    assert p.path_error_rms <= 1e-3

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["LinePath", "Path", "WaypointPath", "raster"]
+__all__ = ["CirclePath", "LinePath", "Path", "WaypointPath", "raster"]
 
 
 def _ramp(r: float) -> tuple[float, float, float]:
@@ -228,5 +228,67 @@ def raster(
     return WaypointPath(np.array(points), speed, ramp_time, dwell)
 
 
-#: A path along the surface: a straight stroke or strokes between waypoints.
-Path = LinePath | WaypointPath
+@dataclass(frozen=True)
+class CirclePath:
+    r"""A circle on the surface, from rest to rest, starting along ``direction``.
+
+    It leaves the rest point along ``direction`` (u) and turns towards ``across`` (v):
+    displacement :math:`r\sin\theta\,u + r(1 - \cos\theta)\,v` with θ = s/r, s the arc
+    length along a smooth stroke of ``turns`` · 2πr.
+
+    Attributes:
+        direction: u, unit, (3,).
+        across: v, unit, perpendicular to u, (3,).
+        radius: r [m], > 0.
+        speed: the cruising speed [m/s], > 0.
+        ramp_time: the time to reach the speed, and to stop [s], > 0.
+        turns: how many times round, > 0.
+        dwell: the time in force mode before the path starts [s], ≥ 0.
+    """
+
+    direction: np.ndarray
+    across: np.ndarray
+    radius: float
+    speed: float
+    ramp_time: float
+    turns: float = 1.0
+    dwell: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "speed", "ramp_time", "turns"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"path {name} = {value!r}; it must be finite and > 0")
+        if self.speed * self.ramp_time > self.length:
+            raise ConfigError(f"path: speed x ramp_time exceeds the circle's length "
+                              f"{self.length:.3g} m; lower the speed or the ramp time")  # fmt: skip
+
+    @property
+    def length(self) -> float:
+        """The arc length [m]."""
+        return 2.0 * math.pi * self.radius * self.turns
+
+    @property
+    def duration(self) -> float:
+        """The path's duration [s] (without the dwell)."""
+        return self.length / self.speed + self.ramp_time
+
+    def on_plane(self, normal: npt.ArrayLike) -> CirclePath:
+        """This path (its axes are built on the surface already)."""
+        del normal
+        return self
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Displacement [m], velocity [m/s] and acceleration [m/s²] at ``t`` [s]."""
+        s, sd, sdd = _stroke(self.length, self.speed, self.ramp_time, t)
+        r, theta = self.radius, s / self.radius
+        u, v = self.direction, self.across
+        c, n = math.cos(theta), math.sin(theta)
+        shift = r * n * u + r * (1.0 - c) * v
+        tangent = c * u + n * v
+        inward = -n * u + c * v  # towards the circle's centre
+        return shift, sd * tangent, sdd * tangent + (sd * sd / r) * inward
+
+
+#: A path along the surface: a straight stroke, strokes between waypoints, or a circle.
+Path = LinePath | WaypointPath | CirclePath

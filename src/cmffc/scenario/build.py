@@ -15,7 +15,7 @@ from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
 from cmffc.environment import Cylinder, Plane, Sphere, Surface
 from cmffc.exceptions import ConfigError, SimulationDiverged
-from cmffc.path import LinePath, WaypointPath, raster
+from cmffc.path import CirclePath, LinePath, WaypointPath, raster
 from cmffc.path import Path as Path_
 from cmffc.results import SimulationResult
 from cmffc.robot import Robot
@@ -215,7 +215,11 @@ def _path(scenario: Scenario, normal: np.ndarray, folder: Path | None) -> Path_ 
     if p is None:
         return None
     direction = np.asarray(p.direction, dtype=float)
-    if p.shape == "waypoints":
+    if p.shape == "circle":
+        if p.radius is None:
+            raise ConfigError("path.shape = 'circle' needs path.radius [m]")
+        uv = None
+    elif p.shape == "waypoints":
         if p.file is None:
             raise ConfigError("path.shape = 'waypoints' needs path.file (a CSV of u, v [m])")
         uv = _waypoints((folder or Path.cwd()) / p.file)
@@ -234,6 +238,8 @@ def _path(scenario: Scenario, normal: np.ndarray, folder: Path | None) -> Path_ 
                           "the surface")  # fmt: skip
     u = u / np.linalg.norm(u)
     v = np.cross(-n, u)  # the task frame's y: z into the surface, x along u
+    if p.shape == "circle":
+        return CirclePath(u, v, float(p.radius or 0.0), p.speed, p.ramp_time, p.turns, p.dwell)
     if uv is None:  # a raster: length and spacing were checked above
         return raster(u, v, float(p.length or 0.0), p.rows, float(p.spacing or 0.0), p.speed,
                       p.ramp_time, p.dwell)  # fmt: skip

@@ -295,10 +295,12 @@ class PathSpec(_Strict):
     ``shape = "line"``: one stroke of ``length``; ``"raster"``: ``rows`` strokes of
     ``length``, ``spacing`` apart (a zig-zag); ``"waypoints"``: strokes between the points
     of a CSV file (``file``, columns u, v [m] from the rest point, u along ``direction``,
-    v across it on the surface). Each stroke starts and stops smoothly.
+    v across it on the surface); ``"circle"``: ``turns`` times round a circle of
+    ``radius`` that leaves the rest point along u. Each starts and stops smoothly.
     """
 
-    shape: Literal["line", "raster", "waypoints"] = _key("the path's kind", default="line")
+    shape: Literal["line", "raster", "waypoints", "circle"] = _key("the path's kind",
+                                                                   default="line")  # fmt: skip
     direction: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
         "the first stroke's direction (u) in the base frame (projected onto the surface)"
     )
@@ -308,6 +310,8 @@ class PathSpec(_Strict):
                                     default=None)  # fmt: skip
     file: str | None = _key("CSV of waypoints u, v [m] (waypoints; relative to the scenario "
                             "file)", default=None)  # fmt: skip
+    radius: Positive | None = _key("a circle's radius (circle)", "m", default=None)
+    turns: Positive = _key("how many times round a circle", default=1.0)
     speed: Positive = _key("the tangential cruising speed", "m/s")
     ramp_time: Positive = _key("time to reach the speed, and to stop", "s", default=0.5)
     dwell: NonNegative = _key("time in force mode before the stroke starts", "s", default=0.5)
