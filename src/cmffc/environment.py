@@ -25,6 +25,21 @@ from cmffc.exceptions import ConfigError
 __all__ = ["Cylinder", "Plane", "Sphere", "Surface"]
 
 
+def _contact_force(normal_force: float, normal: np.ndarray, velocity: np.ndarray,
+                   friction: float, slip_speed: float) -> np.ndarray:  # fmt: skip
+    """The force on the tool [N]: ``normal_force`` along ``normal``, and friction.
+
+    With μ > 0 the friction is regularised Coulomb against the slip:
+    −μ f_n v_t/√(|v_t|² + v_s²).
+    """
+    out: np.ndarray = normal_force * normal
+    if friction > 0.0:
+        slip = velocity - (normal @ velocity) * normal
+        speed = math.sqrt(float(slip @ slip) + slip_speed**2)
+        out = out - (friction * normal_force / speed) * slip
+    return out
+
+
 @dataclass(frozen=True)
 class Plane:
     r"""A flat spring–damper object (Eq. 12) occupying the half-space behind a plane.
@@ -157,12 +172,7 @@ class Plane:
         f = self.normal_force(position, velocity)
         if f <= 0.0:
             return None
-        out: np.ndarray = f * self.normal
-        if self.friction > 0.0:
-            slip = velocity - (self.normal @ velocity) * self.normal
-            speed = math.sqrt(float(slip @ slip) + self.slip_speed**2)
-            out = out - (self.friction * f / speed) * slip
-        return out
+        return _contact_force(f, self.normal, velocity, self.friction, self.slip_speed)
 
     def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
@@ -282,12 +292,7 @@ class Sphere:
         if f <= 0.0:
             return None
         n = self.surface_normal(position)
-        out: np.ndarray = f * n
-        if self.friction > 0.0:
-            slip = velocity - (n @ velocity) * n
-            speed = math.sqrt(float(slip @ slip) + self.slip_speed**2)
-            out = out - (self.friction * f / speed) * slip
-        return out
+        return _contact_force(f, n, velocity, self.friction, self.slip_speed)
 
     def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
