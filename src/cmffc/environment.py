@@ -40,8 +40,40 @@ def _contact_force(normal_force: float, normal: np.ndarray, velocity: np.ndarray
     return out
 
 
+class _ContactLaw:
+    """The force and wrench on the tool, shared by the surfaces.
+
+    Eq. (12) along the local normal (``normal_force``, ``surface_normal``), plus friction.
+    """
+
+    friction: float
+    slip_speed: float
+
+    def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
+        raise NotImplementedError  # pragma: no cover
+
+    def surface_normal(self, position: np.ndarray) -> np.ndarray:
+        raise NotImplementedError  # pragma: no cover
+
+    def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray | None:
+        """Force on the tool [N], base frame: normal and friction; None without contact."""
+        f = self.normal_force(position, velocity)
+        if f <= 0.0:
+            return None
+        n = self.surface_normal(position)
+        return _contact_force(f, n, velocity, self.friction, self.slip_speed)
+
+    def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
+        out = np.zeros(6)
+        force = self.force(position, velocity)
+        if force is not None:
+            out[:3] = force
+        return out
+
+
 @dataclass(frozen=True)
-class Plane:
+class Plane(_ContactLaw):
     r"""A flat spring–damper object (Eq. 12) occupying the half-space behind a plane.
 
     A layered object (a soft coating over metal, a pad on a part) has a top layer
@@ -167,21 +199,6 @@ class Plane:
             return force / self.stiffness
         return layer + (force - self.stiffness * layer) / self.inner_stiffness
 
-    def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray | None:
-        """Force on the tool [N], base frame: normal and friction; None without contact."""
-        f = self.normal_force(position, velocity)
-        if f <= 0.0:
-            return None
-        return _contact_force(f, self.normal, velocity, self.friction, self.slip_speed)
-
-    def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
-        out = np.zeros(6)
-        force = self.force(position, velocity)
-        if force is not None:
-            out[:3] = force
-        return out
-
     def surface_normal(self, position: np.ndarray) -> np.ndarray:
         """The outward normal at the surface point nearest ``position`` (constant), (3,)."""
         del position
@@ -219,7 +236,7 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return out
 
 
-class Sphere:
+class Sphere(_ContactLaw):
     r"""A spherical spring–damper workpiece (Eq. 12 along the local normal), with friction.
 
     The penetration of the tool point p is :math:`\delta = R - |p - c|`, the outward
@@ -285,22 +302,6 @@ class Sphere:
         n = self.surface_normal(position)
         force = self.stiffness * depth - self.damping * float(n @ velocity)
         return force if force > 0.0 else 0.0
-
-    def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray | None:
-        """Force on the tool [N], base frame: normal and friction; None without contact."""
-        f = self.normal_force(position, velocity)
-        if f <= 0.0:
-            return None
-        n = self.surface_normal(position)
-        return _contact_force(f, n, velocity, self.friction, self.slip_speed)
-
-    def wrench(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """Wrench on the tool (force [N]; moment [N·m]) in the base frame, at the tool point."""
-        out = np.zeros(6)
-        force = self.force(position, velocity)
-        if force is not None:
-            out[:3] = force
-        return out
 
     def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
         """Where the tool point rests while pressing with ``force`` [N].

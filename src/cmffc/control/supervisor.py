@@ -149,6 +149,7 @@ class Supervisor:
         self.approach = approach
         self.plane = plane
         self.desired_force = float(desired_force)
+        self._desired_force0 = self.desired_force
         self.force_axes = tuple(force_axes)
         self.compliance_phase = compliance_phase
         self.contact_threshold = float(contact_threshold)
@@ -171,9 +172,9 @@ class Supervisor:
 
     def reset(self) -> None:
         """Start again in the approach mode (and the task frame and desired wrench too)."""
-        if hasattr(self, "_task0"):
-            self.task_rotation = self._task0
-            self.desired_wrench[:3] = self.desired_force * self.plane.normal
+        self.task_rotation = self._task0
+        self.desired_force = self._desired_force0  # a runtime target may have changed it
+        self.desired_wrench[:3] = self.desired_force * self.plane.normal
         self.mode: Mode = APPROACH
         self.contact_time: float | None = None
         self.switch_start: float | None = None
