@@ -13,7 +13,7 @@ from cmffc.control import CartesianCmffc, CriticalDamping, Hcc, JointCmffc, Supe
 from cmffc.control.adaptive import AdaptiveDamping
 from cmffc.control.safety import Guard, Limits
 from cmffc.control.types import Controller, Sample
-from cmffc.environment import Cylinder, Plane, Sphere, Surface
+from cmffc.environment import Cylinder, HeightField, Plane, Sphere, Surface, load_heightfield
 from cmffc.exceptions import ConfigError, SimulationDiverged
 from cmffc.path import CirclePath, LinePath, WaypointPath, raster
 from cmffc.path import Path as Path_
@@ -141,7 +141,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     start = robot.pose(q0)
     obj, c = scenario.object, scenario.controller
     direction = np.asarray(obj.direction) / np.linalg.norm(obj.direction)
-    plane = _object(scenario, start[:3, 3], direction)
+    plane = _object(scenario, start[:3, 3], direction, folder)
     approach = Approach414(start, direction, scenario.approach.speed, scenario.approach.ramp_time)
     if c.task_frame == "base":
         check_force_axes(scenario, plane.normal)
@@ -266,7 +266,8 @@ def _waypoints(path: Path) -> np.ndarray:
     return uv
 
 
-def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Surface:
+def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray,
+            folder: Path | None = None) -> Surface:  # fmt: skip
     """The workpiece of ``[object]``: its surface meets the approach ``distance`` away."""
     obj = scenario.object
     contact = start + obj.distance * direction
@@ -285,6 +286,11 @@ def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Sur
             raise ConfigError("object.shape = 'cylinder' needs object.axis")
         return Cylinder(center, np.asarray(obj.axis), obj.radius, -direction, obj.stiffness,
                         obj.damping, friction=obj.friction)  # fmt: skip
+    if obj.shape == "heightfield":
+        return _heightfield(scenario, contact, direction, folder)
+    if obj.file is not None or obj.u_axis is not None:
+        raise ConfigError(f"object.file and object.u_axis are for shape = 'heightfield', not "
+                          f"{obj.shape!r}")  # fmt: skip
     if obj.radius is not None or obj.axis is not None:
         raise ConfigError(f"object.radius and object.axis are for a sphere or a cylinder, not "
                           f"shape = {obj.shape!r}")  # fmt: skip
@@ -293,6 +299,47 @@ def _object(scenario: Scenario, start: np.ndarray, direction: np.ndarray) -> Sur
                  layer_depth=sub.depth if sub else None,
                  inner_stiffness=sub.stiffness if sub else None,
                  inner_damping=sub.damping if sub else None, friction=obj.friction)  # fmt: skip
+
+
+def _heightfield(scenario: Scenario, contact: np.ndarray, direction: np.ndarray,
+                 folder: Path | None) -> HeightField:  # fmt: skip
+    """The ``[object]`` height field, its surface at u = v = 0 on the approach's contact point."""
+    from scipy.interpolate import RectBivariateSpline
+
+    obj = scenario.object
+    if obj.file is None:
+        raise ConfigError("object.shape = 'heightfield' needs object.file (a CSV of u, v, "
+                          "height [m], or an .npz)")  # fmt: skip
+    for key in ("radius", "axis", "substrate"):
+        if getattr(obj, key) is not None:
+            raise ConfigError(f"object.{key} is not for shape = 'heightfield'")
+    u, v, height = load_heightfield((folder or Path.cwd()) / obj.file)
+    normal = -direction
+    hints = [np.asarray(obj.u_axis, float)] if obj.u_axis else [np.eye(3)[0], np.eye(3)[1]]
+    axis = next((h for h in hints if np.linalg.norm(h - (h @ normal) * normal) > 1e-6), hints[0])
+    if u.size >= 4 and v.size >= 4 and u[0] <= 0.0 <= u[-1] and v[0] <= 0.0 <= v[-1]:
+        # the spline is linear in the heights: shifting them shifts the surface
+        height = height - float(RectBivariateSpline(u, v, height, kx=3, ky=3, s=0).ev(0.0, 0.0))
+    field = HeightField(u, v, height, contact, normal, axis, obj.stiffness, obj.damping,
+                        friction=obj.friction)  # fmt: skip
+    _check_on_grid(scenario, field, folder)
+    return field
+
+
+def _check_on_grid(scenario: Scenario, field: HeightField, folder: Path | None) -> None:
+    """Refuse a path that leaves the height field's grid (there is no part there)."""
+    path = _path(scenario, field.normal, folder)
+    if path is None:
+        return
+    for t in np.linspace(0.0, path.duration, 400):
+        shift = path(float(t))[0]
+        u, v = (field.coordinates(field.point + shift)[:2]).tolist()
+        if not field.contains(u, v):
+            raise ConfigError(
+                f"[path] leaves the height field at u = {u:.4f} m, v = {v:.4f} m (t = "
+                f"{t:.2f} s into the stroke); the grid covers u in [{field.grid_u[0]:g}, "
+                f"{field.grid_u[-1]:g}] m, v in [{field.grid_v[0]:g}, {field.grid_v[-1]:g}] m"
+            )
 
 
 def _supervisor(scenario: Scenario, approach: Approach414, plane: Surface,

@@ -90,22 +90,36 @@ class SubstrateSpec(_Strict):
 
 
 class ObjectSpec(_Strict):
-    """The spring–damper object of Eq. (12): a plane, a sphere or a cylinder.
+    """The spring–damper object of Eq. (12): a plane, a sphere, a cylinder or a height field.
 
     A plane faces the approach; ``[object.substrate]`` makes it layered (the stiffness
     changes at a depth). A sphere's centre (a cylinder's axis) lies on the approach line,
     ``distance + radius`` from the start tool point, so that the approach meets its top
-    (its side).
+    (its side). A height field (a scanned part, :class:`cmffc.environment.HeightField`)
+    is a grid of heights over the plane facing the approach, its u = v = 0 on the
+    approach line.
     """
 
-    shape: Literal["plane", "sphere", "cylinder"] = _key("the workpiece's shape",
-                                                         default="plane")  # fmt: skip
+    shape: Literal["plane", "sphere", "cylinder", "heightfield"] = _key(
+        "the workpiece's shape", default="plane"
+    )
     radius: Positive | None = _key("the sphere's or cylinder's radius", "m", default=None)
     axis: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = _key(
         "the cylinder's axis direction, perpendicular to direction (shape = cylinder)",
         default=None,
     )
 
+    file: str | None = _key(
+        "the height field's grid (shape = heightfield): a CSV of u, v, height [m] or an .npz "
+        "of u, v, height; relative to the scenario file. Heights are along the outward "
+        "normal (-direction), shifted so that the surface at u = v = 0 lies distance away",
+        default=None,
+    )
+    u_axis: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = _key(
+        "the height field's u axis in the base frame, projected onto the plane facing the "
+        "approach (default: base x, or base y if x is along direction)",
+        default=None,
+    )
     distance: Positive = _key("gap from the start tool point to the surface, along direction",
                               "m")  # fmt: skip
     direction: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
