@@ -54,7 +54,8 @@ def wait_for(condition, what: str, timeout: float = 60.0) -> None:
 
 
 def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, duration: float,
-             client_cycle_ms: int | None = None, extra: tuple[str, ...] = ()):  # fmt: skip
+             client_cycle_ms: int | None = None, extra: tuple[str, ...] = (),
+             stdin_text: str | None = None, client_extra: tuple[str, ...] = ()):  # fmt: skip
     """Client and emulator in separate processes over loopback, in lock-step.
 
     The emulator waits for each answer (same packets, physics and code paths otherwise),
@@ -64,10 +65,15 @@ def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, dur
     port = free_port()
     common = ["--config", config, "--mode", mode, "--lockstep", *extra]
     client = subprocess.Popen(
-        [*CLI, "rsi", scenario, *common, "--cycle", str(client_cycle_ms or cycle_ms),
+        [*CLI, "rsi", scenario, *common, *client_extra, "--cycle", str(client_cycle_ms or cycle_ms),
          "--listen", f"127.0.0.1:{port}", "--stop-after", "2", "--out", str(tmp_path / "c")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        stdin=subprocess.DEVNULL if stdin_text is None else subprocess.PIPE,
     )  # fmt: skip
+    if stdin_text is not None:  # the whole stream at once: its targets say when they apply
+        client.stdin.write(stdin_text)
+        client.stdin.close()
+        client.stdin = None  # communicate() must not flush it
     first = client.stdout.readline()  # printed once the socket is bound
     assert "listening on" in first, first + client.stdout.read()
     emulator = subprocess.Popen(
@@ -117,10 +123,8 @@ def test_a_4_ms_session_reproduces_the_simulator_trace(tmp_path):
 def test_the_polishing_job_runs_over_rsi_against_the_emulator(tmp_path):
     # the shipped plane job with a shorter stroke (0.1 m) to keep the test short; the
     # stroke needs more than the default 50-mm total correction
-    text = paper.scenario_text("polish-plane-ur5").replace("length = 0.2", "length = 0.1")
-    text = text.replace("duration = 7.5", "duration = 5.0")
     scenario = tmp_path / "polish.toml"
-    scenario.write_text(text)
+    scenario.write_text(_short_stroke("polish-plane-ur5"))
     emulator, code, out, data = run_pair(tmp_path, str(scenario), CONFIG_PATH, 4, "absolute",
                                          5.0, extra=("--max-correction-mm", "250"))  # fmt: skip
     assert emulator.returncode == 0, emulator.stdout + emulator.stderr
@@ -132,6 +136,57 @@ def test_the_polishing_job_runs_over_rsi_against_the_emulator(tmp_path):
     assert force[t >= 1.5].min() > 0.0  # no contact loss once pressing
     travel = data["actual_x"][-1] - data["actual_x"][0]
     assert travel == pytest.approx(0.1, abs=0.002)  # the whole stroke, along base x
+
+
+def _short_stroke(case: str) -> str:
+    return (paper.scenario_text(case).replace("length = 0.2", "length = 0.1")
+            .replace("duration = 7.5", "duration = 5.0"))  # fmt: skip
+
+
+def test_the_sphere_job_runs_over_rsi_turning_the_tool_with_the_normal(tmp_path):
+    scenario = tmp_path / "sphere.toml"
+    scenario.write_text(_short_stroke("polish-sphere-ur5"))
+    emulator, code, out, data = run_pair(tmp_path, str(scenario), CONFIG_PATH, 4, "absolute",
+                                         5.0, extra=("--max-correction-mm", "250",
+                                                     "--max-correction-deg", "45"))  # fmt: skip
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    assert "limited 0," in out
+    t, force = data["t"], data["contact_force"]
+    stroke = (t >= 2.4) & (t <= 4.2)
+    assert np.sqrt(np.mean((force[stroke] - 10.0) ** 2)) <= 0.03 * 10.0
+    assert force[t >= 1.5].min() > 0.0
+    # 0.1 m along a great circle of R 0.25 m: the tool point moves 0.25 sin(0.4) along x
+    travel = data["actual_x"][-1] - data["actual_x"][0]
+    assert travel == pytest.approx(0.25 * np.sin(0.1 / 0.25), abs=0.003)
+
+
+def test_a_target_stream_on_stdin_drives_the_tool_over_rsi(tmp_path):
+    import json
+
+    text = paper.scenario_text("polish-plane-ur5")
+    text = text[: text.index("[path]")] + text[text.index("[simulation]") :]
+    text = text.replace("duration = 7.5", "duration = 4.5")
+    scenario = tmp_path / "targets.toml"
+    scenario.write_text(text)
+    built = build(loads(text))
+    u = np.array([1.0, 0.0, 0.0])  # along the tilted plane (it turns about base x)
+    lines = ["this is no target"]  # counted and skipped; the session goes on
+    for k in range(101):  # 30 mm along the surface over 1 s, then 15 N
+        position = built.plane.point + 0.03 * (k / 100) * u
+        lines.append(json.dumps({"t": 2.0 + k * 0.01, "position": position.tolist()}))
+    lines.append(json.dumps({"t": 3.0, "force": 15.0}))
+    emulator, code, out, data = run_pair(tmp_path, str(scenario), CONFIG_PATH, 4, "absolute",
+                                         4.5, client_extra=("--targets", "stdin"),
+                                         stdin_text="\n".join(lines) + "\n")  # fmt: skip
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    assert "targets applied 102, rejected 1 (last: target 'this is no target': not JSON" in out
+    t, force = data["t"], data["contact_force"]
+    travel = data["actual_x"][-1] - data["actual_x"][0]
+    assert travel == pytest.approx(0.03, abs=1e-3)
+    assert np.mean(force[t >= 4.0]) == pytest.approx(15.0, rel=0.02)
+    assert force[t >= 1.5].min() > 0.0
 
 
 def test_a_client_at_the_wrong_cycle_is_refused(tmp_path):

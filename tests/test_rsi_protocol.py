@@ -159,6 +159,15 @@ def test_correction_limits_cut_the_step_and_the_total():
     np.testing.assert_allclose(out[3:], 1.0)
     out, hit = limits.clamp("axis", np.zeros(6), np.full(6, 0.05))
     assert not hit
+    # a small step across zero is no clip, though previous + step rounds (it did count)
+    rng = np.random.default_rng(0)
+    while True:  # small corrections on both sides of zero: most pairs round somewhere
+        previous, wanted = rng.uniform(-0.01, 0.01, 6), rng.uniform(-0.01, 0.01, 6)
+        if not np.array_equal(previous + (wanted - previous), wanted):
+            break
+    out, hit = limits.clamp("cartesian", previous, wanted)
+    assert not hit
+    np.testing.assert_array_equal(out, wanted)
 
 
 @pytest.mark.parametrize("text", ["localhost", "1.2.3.4:", ":80", "h:0", "h:70000", "h:x"])

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
+from cmffc.spatial import axis_rotation, minimal_rotation
 
 __all__ = ["Cylinder", "HeightField", "Plane", "Sphere", "Surface", "load_heightfield"]
 
@@ -230,13 +231,6 @@ class Plane(_ContactLaw):
         return result
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    out: np.ndarray = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-    return out
-
-
 class Sphere(_ContactLaw):
     r"""A spherical spring–damper workpiece (Eq. 12 along the local normal), with friction.
 
@@ -326,7 +320,7 @@ class Sphere(_ContactLaw):
         n0 = r / radius
         t = tangent - (tangent @ n0) * n0
         axis = np.cross(n0, t / np.linalg.norm(t))
-        rotation = _rotation(axis, distance / radius)
+        rotation = axis_rotation(axis, distance / radius)
         return self.center + rotation @ r, rotation
 
 
@@ -400,18 +394,9 @@ class Cylinder(Sphere):
         t = tangent - (tangent @ n0) * n0
         t = t / np.linalg.norm(t)
         axial, around = float(t @ self.axis), float(t @ np.cross(self.axis, n0))
-        rotation = _rotation(self.axis, distance * around / radius)
+        rotation = axis_rotation(self.axis, distance * around / radius)
         out: np.ndarray = start + (rotation @ r - r) + distance * axial * self.axis
         return out, rotation
-
-
-def _minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation that carries the unit vector ``a`` onto the unit vector ``b``."""
-    axis = np.cross(a, b)
-    sine = float(np.linalg.norm(axis))
-    if sine < 1e-12:
-        return np.eye(3)
-    return _rotation(axis / sine, math.atan2(sine, float(a @ b)))
 
 
 class HeightField(_ContactLaw):
@@ -575,7 +560,7 @@ class HeightField(_ContactLaw):
         step = distance * self._frame[:2] @ tangent
         point, n = self._surface(u0 + float(step[0]), v0 + float(step[1]))
         out: np.ndarray = self.origin + point - depth * n
-        return out, _minimal_rotation(n0, n)
+        return out, minimal_rotation(n0, n)
 
 
 def load_heightfield(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

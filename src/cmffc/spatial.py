@@ -6,17 +6,27 @@ guard and the RSI emulator all build on it, so each formula stands in one place:
 * :class:`CartesianReference` and :class:`JointReference`, the references a servo tracks;
 * :func:`cartesian_error`, the pose error a servo or HCC feeds back;
 * :class:`CommandDifferences`, the backward differences of Eqs. (9) and (10) that give a
-  sampled position command its velocity and acceleration.
+  sampled position command its velocity and acceleration;
+* :func:`axis_rotation` and :func:`minimal_rotation`, the rotations that carry a frame
+  along a curved surface.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["CartesianReference", "CommandDifferences", "JointReference", "cartesian_error"]
+__all__ = [
+    "CartesianReference",
+    "CommandDifferences",
+    "JointReference",
+    "axis_rotation",
+    "cartesian_error",
+    "minimal_rotation",
+]
 
 
 class CartesianReference(NamedTuple):
@@ -112,3 +122,19 @@ class CommandDifferences:
         acceleration = (velocity - self.velocity) / dt
         self.position, self.velocity = position, velocity
         return velocity, acceleration
+
+
+def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    out: np.ndarray = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+    return out
+
+
+def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation that carries the unit vector ``a`` onto the unit vector ``b``."""
+    axis = np.cross(a, b)
+    sine = float(np.linalg.norm(axis))
+    if sine < 1e-12:
+        return np.eye(3)
+    return axis_rotation(axis / sine, math.atan2(sine, float(a @ b)))

@@ -104,9 +104,11 @@ class _CmffcBase:
         if critical is not None and critical.law != "cmffc":
             raise ConfigError("CMFFC uses the critical damping of Eq. (18): law='cmffc'")
 
-    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None) -> None:
-        """A runtime target pose and wrench: see :meth:`Supervisor.set_target`."""
-        self.supervisor.set_target(pose, wrench)
+    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None,
+                   position: np.ndarray | None = None, force: float | None = None
+                   ) -> None:  # fmt: skip
+        """A runtime target pose (or position) and wrench: see :meth:`Supervisor.set_target`."""
+        self.supervisor.set_target(pose, wrench, position, force)
 
     def diagnostics(self) -> Diagnostics:
         """How often the critical damping was raised to its floor since :meth:`reset`."""

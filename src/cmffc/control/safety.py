@@ -129,9 +129,15 @@ class Guard:
         """The inner controller's supervisor."""
         return getattr(self.controller, "supervisor", None)
 
-    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None) -> None:
+    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None,
+                   position: np.ndarray | None = None, force: float | None = None
+                   ) -> None:  # fmt: skip
         """Pass a runtime target to the inner controller (its commands stay guarded)."""
-        self.controller.set_target(pose, wrench)  # type: ignore[attr-defined]
+        setter = getattr(self.controller, "set_target", None)
+        if setter is None:
+            raise ConfigError(f"{type(self.controller).__name__} takes no runtime target; use "
+                              "controller.type = 'cmffc'")  # fmt: skip
+        setter(pose, wrench, position, force)
 
     def diagnostics(self) -> Diagnostics:
         """The inner controller's diagnostics with the guard's counts and events added."""

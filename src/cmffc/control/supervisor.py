@@ -47,7 +47,7 @@ from cmffc.control.types import Mode
 from cmffc.environment import Surface
 from cmffc.exceptions import ConfigError
 from cmffc.path import Path
-from cmffc.spatial import CartesianReference
+from cmffc.spatial import CartesianReference, minimal_rotation
 from cmffc.trajectory import Approach414
 
 __all__ = ["Phase", "Supervisor"]
@@ -185,6 +185,7 @@ class Supervisor:
         #: when the path's stroke starts [s] (set when the switch ends)
         self.path_start = math.inf
         self._target: np.ndarray | None = None
+        self._target_turns = False  # a position target: the orientation turns with the normal
         #: the translation axes whose compliance offset the switch took over (3,), or None:
         #: the controller sets its X to zero there
         self.transferred: np.ndarray | None = None
@@ -284,22 +285,37 @@ class Supervisor:
             return self._along_path(t, phase)
         return phase
 
-    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None) -> None:
+    def set_target(self, pose: np.ndarray | None = None, wrench: np.ndarray | None = None,
+                   position: np.ndarray | None = None, force: float | None = None
+                   ) -> None:  # fmt: skip
         """A runtime target from outside (an external planner, user code, a stream).
 
         Args:
             pose: the tool's target pose, 4×4, base frame [m]. Once the force mode has
                 settled, the desired position follows its part along the surface (the
                 normal stays force-controlled) and the desired orientation its rotation.
-                Before that, the approach governs and the target waits.
+                Before that, the approach governs and the target waits. On a curved
+                part the task frame and the desired wrench turn with the normal under
+                the target, as along a path.
+            position: the target position alone (3,) [m], base frame, instead of ``pose``:
+                the tool keeps its orientation to the surface (turned with the normal).
+            force: the desired force along the current normal [N], instead of ``wrench``.
             wrench: the desired wrench on the tool [N; N·m], (6,), base frame: only a force
                 along the current normal is allowed (its size is the new Fd, > the
                 contact threshold); a tangential force or a moment is refused.
 
         Raises:
-            ConfigError: a pose that is not a finite rigid transform, or a wrench that is
-                not a force along the normal.
+            ConfigError: a pose that is not a finite rigid transform, a position off the
+                object (off a height field's grid), both a pose and a position, or a wrench
+                that is not a force along the normal.
         """
+        if pose is not None and position is not None:
+            raise ConfigError("set_target: give a pose or a position, not both")
+        if force is not None:
+            if wrench is not None:
+                raise ConfigError("set_target: give a wrench or a force, not both")
+            wrench = np.zeros(6)
+            wrench[:3] = float(force) * self.desired_wrench[:3] / self.desired_force
         if wrench is not None:
             w = np.asarray(wrench, dtype=float)
             if w.shape != (6,) or not np.all(np.isfinite(w)):
@@ -324,7 +340,21 @@ class Supervisor:
             if p.shape != (4, 4) or not np.all(np.isfinite(p)) or not np.allclose(
                     rotation @ rotation.T, np.eye(3), atol=1e-6):  # fmt: skip
                 raise ConfigError("target pose: give a finite 4x4 rigid transform [m]")
-            self._target = p.copy()
+            self._check_on_object(p[:3, 3])
+            self._target, self._target_turns = p.copy(), False
+        if position is not None:
+            x = np.asarray(position, dtype=float)
+            if x.shape != (3,) or not np.all(np.isfinite(x)):
+                raise ConfigError(f"target position = {position!r}; give 3 finite numbers [m]")
+            self._check_on_object(x)
+            self._target = np.eye(4)
+            self._target[:3, 3] = x
+            self._target_turns = True
+
+    def _check_on_object(self, position: np.ndarray) -> None:
+        if not math.isfinite(self.plane.penetration(position)):
+            raise ConfigError(f"target position {np.round(position, 4).tolist()} m is off the "
+                              "object (outside the height field's grid)")  # fmt: skip
 
     def _along_path(self, t: float, rest: Phase) -> Phase:
         """The settled phase, moved along the path on the surface once its dwell is over.
@@ -335,11 +365,19 @@ class Supervisor:
         """
         if self._target is not None:
             d = rest.desired
-            n = self.desired_wrench[:3] / self.desired_force
-            shift = self._target[:3, 3] - d.position
-            position = d.position + shift - (shift @ n) * n  # along the surface only
+            target = self._target[:3, 3]
+            normal = self.plane.surface_normal(target)
+            # the point under (or over) the target at the rest point's depth: along the
+            # surface only, the normal stays under force control
+            sink = self.plane.penetration(d.position) - self.plane.penetration(target)
+            position = target - sink * normal
+            turn = minimal_rotation(self.plane.normal, normal)
+            if self._task0 is not None:
+                self.task_rotation = turn @ self._task0
+            self.desired_wrench[:3] = self.desired_force * normal
+            rotation = turn @ d.rotation if self._target_turns else self._target[:3, :3].copy()
             return Phase(FORCE, rest.selection, CartesianReference(
-                position, self._target[:3, :3].copy(), np.zeros(6), np.zeros(6)))  # fmt: skip
+                position, rotation, np.zeros(6), np.zeros(6)))  # fmt: skip
         if self.path is None or t <= self.path_start:
             return rest
         shift, velocity, acceleration = self.path(t - self.path_start)

@@ -79,6 +79,22 @@ def _compensation(built: Any, cycle: float) -> Any:
                         cycle)  # fmt: skip
 
 
+def _targets(text: str | None) -> Any:
+    """The ``--targets`` stream: 'stdin' or 'udp:HOST:PORT'; None without the option."""
+    from cmffc.rsi.session import parse_address
+    from cmffc.rsi.targets import LineTargets, UdpTargets
+
+    if text is None:
+        return None
+    if text == "stdin":
+        import sys
+
+        return LineTargets(sys.stdin)
+    if text.startswith("udp:"):
+        return UdpTargets(parse_address(text[4:], "--targets udp:"))
+    raise ConfigError(f"--targets {text!r}; use 'stdin' or 'udp:HOST:PORT'")
+
+
 def _cmd_rsi(args: argparse.Namespace) -> int:
     from cmffc.rsi.client import ClientSettings, RsiClient, RsiCycle
     from cmffc.rsi.config import load_config
@@ -108,7 +124,7 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
     settings = ClientSettings(cycle, args.mode, _limits(args, cycle), wait_first=args.wait,
                               stop_after=args.stop_after, lockstep=args.lockstep)  # fmt: skip
     logic = RsiCycle(built.controller, built.robot, built.q0, config, settings, force,
-                     built.plane.normal)  # fmt: skip
+                     built.plane.normal, _targets(args.targets))  # fmt: skip
     client = RsiClient(logic, listen, on_ready=lambda: print(
         f"cmffc rsi: listening on {listen[0]}:{listen[1]}, {args.cycle:g} ms, {args.mode} "
         f"{logic.kind} corrections ({logic.writer.correction})", flush=True))  # fmt: skip
@@ -119,6 +135,11 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
           f"{report.out_of_order}, malformed {report.malformed}, "
           f"limited {report.limited}, faults {report.faults}")  # fmt: skip
     print(f"  response time: {report.times.summary()}")
+    if args.targets:
+        print(
+            f"  targets applied {report.targets_applied}, rejected {report.targets_rejected}"
+            + (f" (last: {report.target_error})" if report.target_error else "")
+        )
     if report.limited:
         print(f"cmffc rsi: warning: {report.limited} corrections were clipped to the limits "
               f"(per cycle {args.max_speed:g} m/s, total {args.max_correction_mm:g} mm / "
@@ -206,6 +227,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                           "stream, compensated as the scenario's [sensor] says)")  # fmt: skip
     rsi.add_argument("--force-sign", type=float, default=1.0,
                      help="-1 if the sensor reports the force on the object (Net F/T)")  # fmt: skip
+    rsi.add_argument("--targets",
+                     help="a stream of runtime targets, one JSON object per line: 'stdin' or "
+                          "'udp:HOST:PORT' (keys t, pose | position [+ rotation], force | "
+                          "wrench; see cmffc.rsi.targets)")  # fmt: skip
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
     rsi.add_argument(
         "--force-frame", default="base", help="'base', 'tool' or 'sensor' (= the tool frame)"

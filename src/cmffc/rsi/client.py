@@ -36,6 +36,7 @@ from cmffc.rsi.config import RsiConfig
 from cmffc.rsi.force import ForceSource
 from cmffc.rsi.protocol import PacketError, ResponseWriter, parse_robot_packet
 from cmffc.rsi.session import CorrectionLimits, ResponseTimes, apply_correction, correction_between
+from cmffc.rsi.targets import TargetSource
 
 __all__ = ["ClientReport", "ClientSettings", "RsiClient", "RsiCycle"]
 
@@ -95,6 +96,9 @@ class ClientReport:
     force: np.ndarray = field(default_factory=lambda: np.zeros(0))
     x_command: np.ndarray = field(default_factory=lambda: np.zeros(0))
     status: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U12"))
+    targets_applied: int = 0
+    targets_rejected: int = 0
+    target_error: str = ""
 
 
 class RsiCycle:
@@ -109,11 +113,14 @@ class RsiCycle:
         force: where the force reading comes from.
         normal: the object's outward normal (base frame), to log the contact force along
             it; None logs the force magnitude.
+        targets: a stream of runtime targets (:mod:`cmffc.rsi.targets`), applied to the
+            controller before its step in the cycle they are due; None: no stream.
     """
 
     def __init__(self, controller: Controller, robot: Robot, q0: np.ndarray, config: RsiConfig,
                  settings: ClientSettings, force: ForceSource,
-                 normal: np.ndarray | None = None) -> None:  # fmt: skip
+                 normal: np.ndarray | None = None,
+                 targets: TargetSource | None = None) -> None:  # fmt: skip
         if settings.mode not in ("absolute", "relative"):
             raise ConfigError(f"--mode {settings.mode!r}; use 'absolute' or 'relative'")
         if config.only_send:
@@ -131,6 +138,10 @@ class RsiCycle:
             )
         self.controller, self.robot, self.config = controller, robot, config
         self.settings, self.force, self.normal = settings, force, normal
+        if targets is not None and not hasattr(controller, "set_target"):
+            raise ConfigError("--targets: this controller takes no runtime target; use "
+                              "controller.type = 'cmffc'")  # fmt: skip
+        self.targets = targets
         self.q0 = np.asarray(q0, dtype=float).copy()
         self.start_pose = robot.pose(self.q0)
         self.n = robot.n
@@ -177,6 +188,8 @@ class RsiCycle:
         wrench = self.force.read(
             packet, packet.pose() if "RIst" in packet.values else self.start_pose
         )
+        if self.targets is not None:
+            self._apply_targets(t)
         try:
             command: Command | None = self.controller.step(Sample(t, q, qd, wrench))
         except SingularityError:
@@ -195,6 +208,26 @@ class RsiCycle:
             report.status[k] = command.status if command is not None else "fault"
         report.cycles = k + 1
         return self.writer.answer(correction, packet.ipoc)
+
+    def _apply_targets(self, t: float) -> None:
+        """Hand the targets due at ``t`` [s] to the controller; count those it refuses."""
+        report, source = self.report, self.targets
+        assert source is not None
+        for target in source.due(t):
+            try:
+                self.controller.set_target(  # type: ignore[attr-defined]
+                    pose=target.pose, wrench=target.wrench, position=target.position,
+                    force=target.force,
+                )  # fmt: skip
+            except ConfigError as e:
+                report.targets_rejected += 1
+                report.target_error = str(e)
+            else:
+                report.targets_applied += 1
+        if source.rejected:  # malformed messages, counted by the source
+            report.targets_rejected += source.rejected
+            report.target_error = source.last_error
+            source.rejected = 0
 
     def _check_cycle(self, step_ms: int) -> None:
         """Refuse a robot whose IPOC steps say it runs at another cycle than ``--cycle``."""

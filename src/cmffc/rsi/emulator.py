@@ -68,7 +68,10 @@ class EmulatorSettings:
 
 @dataclass
 class EmulatorReport:
-    """What happened in an emulated session (times [s], forces [N], positions [m])."""
+    """What happened in an emulated session (times [s], forces [N], positions [m]).
+
+    ``force`` is the contact force along the object's local normal (≥ 0).
+    """
 
     cycles: int = 0
     late: int = 0
@@ -242,7 +245,9 @@ class RobotEmulator:
         packet = self._packet(ipoc, q, pose, wrench, self._commander.joints, delay)
         sock.sendto(packet, self.target)
         report.t[k], report.position[k] = k * st.cycle, pose[:3, 3]
-        report.force[k] = float(wrench[:3] @ self.plane.normal)
+        # the normal force at the local normal (on a curved part it turns, and friction
+        # has a share along the first contact's normal)
+        report.force[k] = self.plane.normal_force(*robot.tool_point_motion(q, qd))
         report.cycles = k + 1
         wait = st.lockstep_wait if st.lockstep else st.window * st.cycle
         return self._wait_answer(sock, ipoc, cycle_start + wait, report)

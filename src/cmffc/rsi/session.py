@@ -97,9 +97,12 @@ class CorrectionLimits:
     def clamp(self, kind: str, previous: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, bool]:
         """The absolute correction nearest ``wanted`` within the limits, and whether it hit one."""
         cycle, total = self.bounds(kind)
-        step = np.clip(wanted - previous, -cycle, cycle)
-        limited = np.clip(previous + step, -total, total)
-        return limited, not np.array_equal(limited, wanted)
+        step = wanted - previous
+        moved = previous + np.clip(step, -cycle, cycle)
+        hit = bool(np.any(np.abs(step) > cycle) or np.any(np.abs(moved) > total))
+        # within the limits the wanted correction goes out as it is (previous + step
+        # would round it, and count the rounding as a clip)
+        return (np.clip(moved, -total, total) if hit else wanted.copy()), hit
 
 
 class ResponseTimes:
