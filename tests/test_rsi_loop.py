@@ -156,6 +156,10 @@ def test_the_sphere_job_runs_over_rsi_turning_the_tool_with_the_normal(tmp_path)
     stroke = (t >= 2.4) & (t <= 4.2)
     assert np.sqrt(np.mean((force[stroke] - 10.0) ** 2)) <= 0.03 * 10.0
     assert force[t >= 1.5].min() > 0.0
+    # the client logs the measured force along the normal it controls (it turns too)
+    client = np.genfromtxt(tmp_path / "c" / "rsi-client.csv", delimiter=",", names=True)
+    inside = (client["t"] >= 2.4) & (client["t"] <= 4.2)
+    assert np.sqrt(np.mean((client["contact_force"][inside] - 10.0) ** 2)) <= 0.03 * 10.0
     # 0.1 m along a great circle of R 0.25 m: the tool point moves 0.25 sin(0.4) along x
     travel = data["actual_x"][-1] - data["actual_x"][0]
     assert travel == pytest.approx(0.25 * np.sin(0.1 / 0.25), abs=0.003)

@@ -112,7 +112,8 @@ class RsiCycle:
         settings: cycle, mode, limits.
         force: where the force reading comes from.
         normal: the object's outward normal (base frame), to log the contact force along
-            it; None logs the force magnitude.
+            it when the controller has no supervisor (whose current normal is used
+            otherwise: it turns on a curved part); None logs the force magnitude.
         targets: a stream of runtime targets (:mod:`cmffc.rsi.targets`), applied to the
             controller before its step in the cycle they are due; None: no stream.
     """
@@ -202,12 +203,21 @@ class RsiCycle:
         if k < report.t.size:
             report.t[k] = t
             if wrench is not None:
-                report.force[k] = (float(wrench[:3] @ self.normal) if self.normal is not None
+                normal = self._normal()
+                report.force[k] = (float(wrench[:3] @ normal) if normal is not None
                                    else float(np.linalg.norm(wrench[:3])))  # fmt: skip
             report.x_command[k] = self._sent_x
             report.status[k] = command.status if command is not None else "fault"
         report.cycles = k + 1
         return self.writer.answer(correction, packet.ipoc)
+
+    def _normal(self) -> np.ndarray | None:
+        """The normal the force is logged along: the supervisor's (it turns on a curved part)."""
+        sup = getattr(self.controller, "supervisor", None)
+        if sup is None:
+            return self.normal
+        out: np.ndarray = sup.desired_wrench[:3] / sup.desired_force
+        return out
 
     def _apply_targets(self, t: float) -> None:
         """Hand the targets due at ``t`` [s] to the controller; count those it refuses."""
