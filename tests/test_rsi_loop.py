@@ -55,7 +55,8 @@ def wait_for(condition, what: str, timeout: float = 60.0) -> None:
 
 def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, duration: float,
              client_cycle_ms: int | None = None, extra: tuple[str, ...] = (),
-             stdin_text: str | None = None, client_extra: tuple[str, ...] = ()):  # fmt: skip
+             stdin_text: str | None = None, client_extra: tuple[str, ...] = (),
+             emulator_extra: tuple[str, ...] = ()):  # fmt: skip
     """Client and emulator in separate processes over loopback, in lock-step.
 
     The emulator waits for each answer (same packets, physics and code paths otherwise),
@@ -77,7 +78,8 @@ def run_pair(tmp_path, scenario: str, config: str, cycle_ms: int, mode: str, dur
     first = client.stdout.readline()  # printed once the socket is bound
     assert "listening on" in first, first + client.stdout.read()
     emulator = subprocess.Popen(
-        [*CLI, "emulate-rsi", "--scenario", scenario, *common, "--cycle", str(cycle_ms),
+        [*CLI, "emulate-rsi", "--scenario", scenario, *common, *emulator_extra,
+         "--cycle", str(cycle_ms),
          "--target", f"127.0.0.1:{port}", "--duration", str(duration), "--timeout", "0",
          "--out", str(tmp_path / "e")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -163,6 +165,30 @@ def test_the_sphere_job_runs_over_rsi_turning_the_tool_with_the_normal(tmp_path)
     # 0.1 m along a great circle of R 0.25 m: the tool point moves 0.25 sin(0.4) along x
     travel = data["actual_x"][-1] - data["actual_x"][0]
     assert travel == pytest.approx(0.25 * np.sin(0.1 / 0.25), abs=0.003)
+
+
+def test_a_raw_sensor_over_rsi_is_tared_and_gravity_compensated_by_the_client(tmp_path):
+    # the emulator sends what the scenario's sensor reads (tool frame, 1.5-kg tool, noise);
+    # the client tares, compensates and filters it as the scenario's [sensor] says
+    scenario = tmp_path / "sphere.toml"
+    scenario.write_text(_short_stroke("polish-sphere-ur5"))
+    limits = ("--max-correction-mm", "250", "--max-correction-deg", "45")
+    errors = {}
+    for name, client in (("compensated", ("--compensate",)), ("raw", ("--force-frame", "tool"))):
+        emulator, code, out, data = run_pair(tmp_path / name, str(scenario), CONFIG_PATH, 4,
+                                             "absolute", 5.0, extra=limits,
+                                             client_extra=client,
+                                             emulator_extra=("--sensor",))  # fmt: skip
+        assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+        assert code == 0, out
+        t, force = data["t"], data["contact_force"]  # the true normal force
+        stroke = (t >= 2.4) & (t <= 4.2)
+        errors[name] = np.sqrt(np.mean((force[stroke] - 10.0) ** 2))
+        if name == "compensated":
+            assert force[t >= 1.5].min() > 0.0
+    assert errors["compensated"] <= 0.03 * 10.0
+    # the tool's 14.7-N weight, turned with the tool, is read as contact force otherwise
+    assert errors["raw"] > 10.0 * errors["compensated"]
 
 
 def test_a_target_stream_on_stdin_drives_the_tool_over_rsi(tmp_path):

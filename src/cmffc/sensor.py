@@ -41,6 +41,7 @@ __all__ = [
     "GRAVITY",
     "LOG_COLUMNS",
     "Compensation",
+    "InputStage",
     "SensorPipeline",
     "SimulatedSensor",
     "ToolFit",
@@ -262,6 +263,42 @@ def identify_tool(rotations: npt.ArrayLike, readings: npt.ArrayLike) -> ToolFit:
                    residual_t, len(r))  # fmt: skip
 
 
+class InputStage:
+    """The controller's input for a raw sensor stream: a tare at the start, then compensation.
+
+    With ``tare_samples`` > 0 the first readings (the arm at its start, far from the
+    object) measure the bias: zero is returned meanwhile, then the mean of (reading −
+    known tool weight) becomes the compensation's bias. Used by the simulation
+    (:class:`SensorPipeline`) and by ``cmffc rsi --compensate`` on a real or emulated
+    sensor's stream.
+
+    Args:
+        compensation: bias, tool weight and filter (its ``bias`` is replaced by the tare).
+        tare_samples: readings averaged for the tare, ≥ 0 (0: keep the given bias).
+    """
+
+    def __init__(self, compensation: Compensation, tare_samples: int = 0) -> None:
+        if not (isinstance(tare_samples, int) and tare_samples >= 0):
+            raise ConfigError(f"tare_samples = {tare_samples!r}; it must be a whole number >= 0")
+        self.compensation, self.tare_samples = compensation, tare_samples
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again: new tare and filter state."""
+        self.compensation.reset()
+        self._tare: list[np.ndarray] = []
+
+    def __call__(self, reading: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """The contact wrench [N; N·m] (base frame) from a sensor-frame ``reading``."""
+        if len(self._tare) < self.tare_samples:
+            tool = self.compensation.tool
+            self._tare.append(reading - (tool.wrench(rotation) if tool is not None else 0.0))
+            if len(self._tare) == self.tare_samples:
+                self.compensation.bias = np.mean(self._tare, axis=0)
+            return np.zeros(6)
+        return self.compensation(reading, rotation)
+
+
 class SensorPipeline:
     """The simulated sensor and the controller's compensation, as one simulation hook.
 
@@ -280,29 +317,20 @@ class SensorPipeline:
 
     def __init__(self, sensor: SimulatedSensor, compensation: Compensation,
                  tare_samples: int = 0) -> None:  # fmt: skip
-        if not (isinstance(tare_samples, int) and tare_samples >= 0):
-            raise ConfigError(f"tare_samples = {tare_samples!r}; it must be a whole number >= 0")
-        self.sensor, self.compensation, self.tare_samples = sensor, compensation, tare_samples
+        self.sensor, self.stage = sensor, InputStage(compensation, tare_samples)
+        self.compensation, self.tare_samples = compensation, tare_samples
         self.reset()
 
     def reset(self) -> None:
         """Start again: new noise sequence, tare and filter state."""
         self.sensor.reset()
-        self.compensation.reset()
-        self._tare: list[np.ndarray] = []
+        self.stage.reset()
 
     def read(self, t: float, wrench: np.ndarray, pose: np.ndarray) -> np.ndarray:
         """The controller's contact wrench [N; N·m] (base frame) at time ``t`` [s]."""
         del t
         rotation = pose[:3, :3]
-        reading = self.sensor.read(wrench, rotation)
-        if len(self._tare) < self.tare_samples:
-            tool = self.compensation.tool
-            self._tare.append(reading - (tool.wrench(rotation) if tool is not None else 0.0))
-            if len(self._tare) == self.tare_samples:
-                self.compensation.bias = np.mean(self._tare, axis=0)
-            return np.zeros(6)
-        return self.compensation(reading, rotation)
+        return self.stage(self.sensor.read(wrench, rotation), rotation)
 
 
 #: The columns of a static log for :func:`read_static_log`: the sensor's orientation as

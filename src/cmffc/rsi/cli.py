@@ -95,6 +95,27 @@ def _targets(text: str | None) -> Any:
     raise ConfigError(f"--targets {text!r}; use 'stdin' or 'udp:HOST:PORT'")
 
 
+def _compensated(args: argparse.Namespace, config: Any, built: Built, cycle: float) -> Any:
+    """``--compensate``: the tag's raw sensor reading through the scenario's [sensor] stage."""
+    from cmffc.rsi.force import CompensatedForce, TagForce
+    from cmffc.sensor import Compensation, InputStage, ToolLoad
+
+    spec = built.scenario.sensor
+    if spec is None:
+        raise ConfigError("--compensate needs a [sensor] in the scenario (the tool's mass, "
+                          "centre of mass, filter and tare)")  # fmt: skip
+    if args.force_source != "tag":
+        raise ConfigError(f"--compensate is for --force-source tag, not {args.force_source!r} "
+                          "(netft: compensates already)")  # fmt: skip
+    if args.force_frame not in (None, "sensor", "tool"):
+        raise ConfigError(f"--compensate reads the sensor in its own frame; drop --force-frame "
+                          f"{args.force_frame!r}")  # fmt: skip
+    tool = ToolLoad(spec.tool_mass, np.asarray(spec.tool_center_of_mass))
+    stage = InputStage(Compensation(tool if spec.gravity_compensation else None, None,
+                                    spec.filter_cutoff, cycle), spec.tare_samples)  # fmt: skip
+    return CompensatedForce(TagForce(config, args.force_tag, "raw"), stage)
+
+
 def _cmd_rsi(args: argparse.Namespace) -> int:
     from cmffc.rsi.client import ClientSettings, RsiClient, RsiCycle
     from cmffc.rsi.config import load_config
@@ -107,8 +128,10 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
     listen = parse_address(args.listen or f"{config.ip}:{config.port}", "--listen")
     built = _scenario(args.scenario, cycle)
     force: ForceSource
-    if args.force_source == "tag":
-        force = TagForce(config, args.force_tag, args.force_frame)
+    if args.compensate:
+        force = _compensated(args, config, built, cycle)
+    elif args.force_source == "tag":
+        force = TagForce(config, args.force_tag, args.force_frame or "base")
     elif args.force_source.startswith("udp:"):
         force = UdpForce(parse_address(args.force_source[4:], "--force-source udp:"))
     elif args.force_source.startswith("netft:"):
@@ -174,7 +197,13 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     settings = EmulatorSettings(cycle, args.mode, _limits(args, cycle), duration, args.timeout,
                                 lockstep=args.lockstep)  # fmt: skip
     servo = cast("ResolvedAcceleration | ComputedTorque", built.servo)  # the emulator checks
-    emulator = RobotEmulator(built.robot, built.plane, servo, built.q0, config, target, settings)
+    sensor = None
+    if args.sensor:
+        if built.sensor is None:
+            raise ConfigError(f"--sensor: scenario {args.scenario!r} has no [sensor] to simulate")
+        sensor = built.sensor.sensor
+    emulator = RobotEmulator(built.robot, built.plane, servo, built.q0, config, target, settings,
+                             sensor)  # fmt: skip
     report = emulator.run()
     print(f"cmffc emulate-rsi: {report.stopped}")
     print(f"  cycles {report.cycles}, late {report.late}, stale answers {report.stale}, "
@@ -233,8 +262,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                           "wrench; see cmffc.rsi.targets)")  # fmt: skip
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
     rsi.add_argument(
-        "--force-frame", default="base", help="'base', 'tool' or 'sensor' (= the tool frame)"
+        "--force-frame", help="'base' (default), 'tool' or 'sensor' (= the tool frame)"
     )
+    rsi.add_argument("--compensate", action="store_true",
+                     help="the force tag is a raw sensor reading (sensor frame, tool weight "
+                          "and bias in it): tare, gravity-compensate and filter it as the "
+                          "scenario's [sensor] says")  # fmt: skip
     rsi.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
     rsi.add_argument(
         "--stop-after",
@@ -249,4 +282,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     emu.add_argument("--target", help="HOST:PORT of the external system (default: the config's)")
     emu.add_argument("--timeout", type=int, default=100, help="late answers in a row that stop it")
     emu.add_argument("--duration", type=float, help="seconds to run (default: the scenario's)")
+    emu.add_argument("--sensor", action="store_true",
+                     help="send the scenario's simulated sensor reading (sensor frame, tool "
+                          "weight, bias, noise) instead of the true contact wrench")  # fmt: skip
     emu.set_defaults(func=_cmd_emulate)

@@ -30,6 +30,7 @@ from cmffc.robot import Robot
 from cmffc.rsi.config import RsiConfig
 from cmffc.rsi.protocol import PacketError, parse_sensor_packet, rotation_to_abc
 from cmffc.rsi.session import CorrectionLimits, apply_correction
+from cmffc.sensor import SimulatedSensor
 from cmffc.servo import ComputedTorque, ResolvedAcceleration
 from cmffc.simulate import Plant
 from cmffc.spatial import CartesianReference, CommandDifferences, JointReference
@@ -98,11 +99,16 @@ class RobotEmulator:
         config: the RSI Ethernet configuration (tag layout).
         target: (host, port) of the external system.
         settings: cycle, mode, limits, duration.
+        sensor: a simulated F/T sensor: the force element then carries its raw reading in
+            the sensor (tool) frame, tool weight, bias and noise included, as a real
+            sensor wired into RSI would; None: the true contact wrench, base frame.
     """
 
     def __init__(self, robot: Robot, plane: Surface, servo: ResolvedAcceleration | ComputedTorque,
                  q0: np.ndarray, config: RsiConfig, target: tuple[str, int],
-                 settings: EmulatorSettings) -> None:  # fmt: skip
+                 settings: EmulatorSettings, sensor: SimulatedSensor | None = None
+                 ) -> None:  # fmt: skip
+        self.sensor = sensor
         self.robot, self.plane, self.q0 = robot, plane, np.asarray(q0, dtype=float).copy()
         self.config, self.target, self.settings = config, target, settings
         self.kind = config.correction()[1]
@@ -193,6 +199,8 @@ class RobotEmulator:
                                 position=np.full((cycles, 3), np.nan),
                                 answered=np.zeros(cycles, dtype=bool))  # fmt: skip
         self._y = np.concatenate((self.q0, np.zeros(robot.n)))
+        if self.sensor is not None:
+            self.sensor.reset()
         self._commander = _Commander(robot.pose(self.q0), self.q0, st, self.kind)
         delay = in_a_row = 0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -241,6 +249,8 @@ class RobotEmulator:
         q, qd = self._y[:n].copy(), self._y[n:].copy()
         pose = robot.pose(q)
         wrench = self.plant.wrench(q, qd)
+        if self.sensor is not None:
+            wrench = self.sensor.read(wrench, pose[:3, :3])
         ipoc = 1000 + k * round(st.cycle * 1000)
         packet = self._packet(ipoc, q, pose, wrench, self._commander.joints, delay)
         sock.sendto(packet, self.target)

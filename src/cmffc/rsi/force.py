@@ -12,8 +12,9 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 from cmffc.rsi.config import RsiConfig
 from cmffc.rsi.protocol import RobotPacket
+from cmffc.sensor import InputStage
 
-__all__ = ["ForceSource", "TagForce", "UdpForce"]
+__all__ = ["CompensatedForce", "ForceSource", "TagForce", "UdpForce"]
 
 
 class ForceSource(Protocol):
@@ -33,7 +34,8 @@ class TagForce:
         name: the element's name.
         frame: ``"base"`` if the values are in the base frame, ``"tool"`` (or
             ``"sensor"``: cmffc's sensor frame is the tool frame) if in the tool frame (then
-            rotated with the measured tool orientation).
+            rotated with the measured tool orientation); ``"raw"``: the values as they
+            are, for :class:`CompensatedForce`.
     """
 
     def __init__(self, config: RsiConfig, name: str | None = None, frame: str = "base") -> None:
@@ -44,7 +46,7 @@ class TagForce:
                 "(e.g. FT.Fx ... FT.Mz) or use --force-source udp:HOST:PORT"
             )
         config.require_send(self.name, "the force reading")
-        if frame not in ("base", "tool", "sensor"):
+        if frame not in ("base", "tool", "sensor", "raw"):
             raise ConfigError(f"--force-frame {frame!r}; use 'base', 'tool' or 'sensor'")
         self.frame = "tool" if frame == "sensor" else frame
 
@@ -91,3 +93,27 @@ class UdpForce:
                 self._last, self._time = values, time.perf_counter()
         fresh = time.perf_counter() - self._time <= self.stale_after
         return self._last if fresh else None
+
+
+class CompensatedForce:
+    """A raw sensor's reading in the packet, through the controller's input stage.
+
+    ``cmffc rsi --compensate``: the force element holds what the sensor reads in its own
+    (tool) frame, the tool's weight and a bias included (a sensor wired into RSI with no
+    compensation of its own, or ``cmffc emulate-rsi --sensor``). The stage tares it over
+    its first readings, takes the tool's weight off for every pose, filters it and turns
+    it into the base frame (:class:`cmffc.sensor.InputStage`).
+
+    Args:
+        raw: the source of the sensor-frame reading (a :class:`TagForce` with
+            ``frame="raw"``).
+        stage: the input stage (tare, gravity compensation, filter).
+    """
+
+    def __init__(self, raw: ForceSource, stage: InputStage) -> None:
+        self.raw, self.stage = raw, stage
+
+    def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
+        """The compensated contact wrench [N; N·m], base frame (None without a reading)."""
+        reading = self.raw.read(packet, pose)
+        return None if reading is None else self.stage(reading, pose[:3, :3])
