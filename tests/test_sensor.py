@@ -74,6 +74,21 @@ def test_identify_tool_recovers_mass_and_centre_of_mass_from_ten_noisy_poses():
     assert np.linalg.norm(compensate(quiet.read(np.zeros(6), r), r)[:3]) < 0.1
 
 
+def test_the_fits_standard_errors_match_the_scatter_over_noise_draws():
+    rotations = _rotations(10)
+    z_mass, z_com = [], []
+    for seed in range(300):
+        sensor = SimulatedSensor(TOOL, BIAS, noise=0.05, torque_noise=0.005, seed=seed)
+        fit = identify_tool(rotations, [sensor.read(np.zeros(6), r) for r in rotations])
+        z_mass.append((fit.tool.mass - TOOL.mass) / fit.mass_std)
+        z_com.append((fit.tool.center_of_mass - TOOL.center_of_mass) / fit.center_of_mass_std)
+    # standard scores of an honest error estimate: mean 0, spread 1 (300 draws: +-0.1
+    # is over 2 standard errors of the spread's own estimate)
+    assert abs(np.mean(z_mass)) < 0.2
+    assert np.std(z_mass) == pytest.approx(1.0, abs=0.15)
+    assert np.std(z_com, axis=0) == pytest.approx(np.ones(3), abs=0.15)
+
+
 def test_identify_tool_refuses_poses_that_do_not_turn_the_sensor():
     rotations = np.repeat(np.eye(3)[None], 5, axis=0)
     readings = np.zeros((5, 6))
@@ -97,6 +112,11 @@ def test_the_identify_tool_command_reads_a_log_and_prints_the_fit(tmp_path, caps
     fit = json.loads(capsys.readouterr().out)
     assert fit["mass"] == pytest.approx(1.5, rel=0.02)
     assert np.linalg.norm(np.array(fit["center_of_mass"]) - TOOL.center_of_mass) <= 0.002
+    assert fit["mass_std"] < 0.02
+    assert main(["identify-tool", str(log), "--out", str(tmp_path / "fit")]) == 0
+    assert "± " in capsys.readouterr().out
+    assert (tmp_path / "fit" / "identify-tool.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "fit" / "identify-tool.json").read_text())["poses"] == 10
     bad = tmp_path / "bad.csv"
     bad.write_text("A,B,C,fx\n0,0,0,1\n")
     assert main(["identify-tool", str(bad)]) == 2

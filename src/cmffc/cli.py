@@ -301,18 +301,31 @@ def _cmd_identify_tool(args: argparse.Namespace) -> int:
 
     from cmffc.sensor import identify_tool, read_static_log
 
-    fit = identify_tool(*read_static_log(args.log))
+    rotations, readings = read_static_log(args.log)
+    fit = identify_tool(rotations, readings)
+    if args.out:
+        from cmffc.plotting import plot_tool_fit, save_figure
+
+        out = Path(args.out)
+        _check_out(out, args.force)
+        with staging(out) as tmp:
+            save_figure(plot_tool_fit(rotations, readings), tmp / "identify-tool.png")
+            (tmp / "identify-tool.json").write_text(json.dumps(fit.as_dict(), indent=2) + "\n")
     if args.json:
         print(json.dumps(fit.as_dict(), indent=2))
         return 0
     c, b = fit.tool.center_of_mass * 1e3, fit.bias
-    print(f"tool mass {fit.tool.mass:.4g} kg, centre of mass [{c[0]:.3g}, {c[1]:.3g}, "
-          f"{c[2]:.3g}] mm (sensor frame), from {fit.poses} rows")  # fmt: skip
+    cs = fit.center_of_mass_std * 1e3
+    print(f"tool mass {fit.tool.mass:.4g} ± {fit.mass_std:.2g} kg, centre of mass [{c[0]:.3g}, "
+          f"{c[1]:.3g}, {c[2]:.3g}] ± [{cs[0]:.2g}, {cs[1]:.2g}, {cs[2]:.2g}] mm (sensor "
+          f"frame; 1σ), from {fit.poses} rows")  # fmt: skip
     print(f"bias force [{b[0]:.3g}, {b[1]:.3g}, {b[2]:.3g}] N, moment [{b[3]:.3g}, {b[4]:.3g}, "
           f"{b[5]:.3g}] N m")  # fmt: skip
     print(f"residual RMS {fit.force_residual:.3g} N, {fit.torque_residual:.3g} N m")
     print(f"[sensor] tool_mass = {fit.tool.mass:.6g}, tool_center_of_mass = "
           f"[{', '.join(f'{v:.6g}' for v in fit.tool.center_of_mass)}]")  # fmt: skip
+    if args.out:
+        print(f"wrote {args.out}/identify-tool.png and identify-tool.json")
     return 0
 
 
@@ -389,6 +402,12 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ident.add_argument("log", help="CSV with columns A, B, C [deg] and fx, fy, fz, tx, ty, tz")
     ident.add_argument("--json", action="store_true", help="print the fit as JSON")
+    ident.add_argument(
+        "--out",
+        help="write identify-tool.png (the mass estimate as poses are "
+        "added; measured against fitted) and identify-tool.json",
+    )
+    ident.add_argument("--force", action="store_true", help="write into a non-empty directory")
     ident.set_defaults(func=_cmd_identify_tool)
 
     repro = sub.add_parser("reproduce", help="reproduce the paper's figures 4-9 and REPORT.md")

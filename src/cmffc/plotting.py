@@ -22,9 +22,11 @@ __all__ = [
     "paper_figures",
     "plot_damping",
     "plot_force",
+    "plot_path",
     "plot_result",
     "plot_stability_map",
     "plot_sweep",
+    "plot_tool_fit",
     "save_figure",
 ]
 
@@ -288,6 +290,56 @@ def plot_stability_map(x: np.ndarray, y: np.ndarray, radius: np.ndarray, labels:
     if verdicts:
         ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title, fontsize=9)
+    return fig
+
+
+def plot_tool_fit(rotations: np.ndarray, readings: np.ndarray) -> Any:
+    """What ``cmffc identify-tool`` found, drawn; returns the figure.
+
+    Left: the mass estimated from the first k poses, k = 3 … N, with its ±2σ band and
+    the final value: whether the poses were enough. Right: each pose's measured force
+    (sensor frame) against the fit's prediction, the residual read off the diagonal.
+    ``rotations`` (N, 3, 3) and ``readings`` (N, 6) [N; N·m] as for
+    :func:`cmffc.sensor.identify_tool`.
+    """
+    from cmffc.exceptions import ConfigError
+    from cmffc.sensor import identify_tool
+
+    plt = _pyplot()
+    fit = identify_tool(rotations, readings)
+    counts, masses, stds = [], [], []
+    for k in range(3, len(rotations) + 1):
+        try:
+            part = identify_tool(rotations[:k], readings[:k])
+        except ConfigError:  # too few distinct poses yet
+            continue
+        counts.append(k)
+        masses.append(part.tool.mass)
+        stds.append(part.mass_std)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    m, s = np.array(masses), np.array(stds)
+    left.plot(counts, m, "o-", label="estimate from the first k poses")
+    left.fill_between(counts, m - 2 * s, m + 2 * s, alpha=0.25, label="±2σ")
+    left.axhline(fit.tool.mass, color="k", lw=0.8, ls=":",
+                 label=f"all {fit.poses}: {fit.tool.mass:.4g} ± {fit.mass_std:.2g} kg")  # fmt: skip
+    left.set_xlabel("poses used")
+    left.set_ylabel("tool mass [kg]")
+    left.legend(fontsize=8)
+    left.grid(alpha=0.3)
+    predicted = np.array([fit.tool.wrench(r)[:3] for r in rotations]) + fit.bias[:3]
+    for axis, name in enumerate("xyz"):
+        right.plot(predicted[:, axis], readings[:, axis], "o", label=f"f{name}")
+    lo, hi = float(predicted[:, :3].min()), float(predicted[:, :3].max())
+    right.plot([lo, hi], [lo, hi], "k:", lw=0.8)
+    right.set_xlabel("fitted force [N] (tool weight + bias)")
+    right.set_ylabel("measured force [N]")
+    right.set_title(f"residual RMS {fit.force_residual:.3g} N", fontsize=9)
+    right.legend(fontsize=8)
+    right.grid(alpha=0.3)
+    c = fit.tool.center_of_mass * 1e3
+    fig.suptitle(f"identify-tool: {fit.tool.mass:.4g} kg, centre of mass [{c[0]:.3g}, "
+                 f"{c[1]:.3g}, {c[2]:.3g}] mm (sensor frame)", fontsize=10)  # fmt: skip
+    fig.tight_layout()
     return fig
 
 

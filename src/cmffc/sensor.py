@@ -188,7 +188,7 @@ class Compensation:
 
 @dataclass(frozen=True)
 class ToolFit:
-    """The result of :func:`identify_tool`.
+    r"""The result of :func:`identify_tool`.
 
     Attributes:
         tool: the identified mass [kg] and centre of mass [m].
@@ -196,6 +196,10 @@ class ToolFit:
         force_residual: RMS of the force fit's residual [N].
         torque_residual: RMS of the moment fit's residual [N·m].
         poses: the number of poses used.
+        mass_std: the mass's standard error [kg], from the residual and the poses
+            (least squares: :math:`\sigma^2 (A^T A)^{-1}`).
+        center_of_mass_std: the centre of mass's standard errors [m], (3,) (those of
+            m·c over the mass; the mass's own error, far smaller, is left out).
     """
 
     tool: ToolLoad
@@ -203,6 +207,8 @@ class ToolFit:
     force_residual: float
     torque_residual: float
     poses: int
+    mass_std: float = math.nan
+    center_of_mass_std: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
 
     def as_dict(self) -> dict[str, Any]:
         """Plain numbers, for JSON."""
@@ -213,6 +219,8 @@ class ToolFit:
             "force_residual": self.force_residual,
             "torque_residual": self.torque_residual,
             "poses": self.poses,
+            "mass_std": self.mass_std,
+            "center_of_mass_std": self.center_of_mass_std.tolist(),
         }
 
 
@@ -257,10 +265,22 @@ def identify_tool(rotations: npt.ArrayLike, readings: npt.ArrayLike) -> ToolFit:
     mc, bias_t = x_t[:3], x_t[3:]
     if not mass > 1e-9:
         raise ConfigError(f"identify_tool: the fitted mass is {mass:.3g} kg; is a tool mounted?")
-    residual_f = float(np.sqrt(np.mean((a_f @ x_f - w[:, :3].reshape(-1)) ** 2)))
-    residual_t = float(np.sqrt(np.mean((a_t @ x_t - w[:, 3:].reshape(-1)) ** 2)))
-    return ToolFit(ToolLoad(mass, mc / mass), np.concatenate((bias_f, bias_t)), residual_f,
-                   residual_t, len(r))  # fmt: skip
+    rss_f = float(np.sum((a_f @ x_f - w[:, :3].reshape(-1)) ** 2))
+    rss_t = float(np.sum((a_t @ x_t - w[:, 3:].reshape(-1)) ** 2))
+    return ToolFit(ToolLoad(mass, mc / mass), np.concatenate((bias_f, bias_t)),
+                   math.sqrt(rss_f / a_f.shape[0]), math.sqrt(rss_t / a_t.shape[0]), len(r),
+                   float(_standard_errors(a_f, rss_f)[0]),
+                   _standard_errors(a_t, rss_t)[:3] / mass)  # fmt: skip
+
+
+def _standard_errors(a: np.ndarray, rss: float) -> np.ndarray:
+    """The standard errors of a least-squares fit's parameters (NaN without spare rows)."""
+    spare = a.shape[0] - a.shape[1]
+    if spare <= 0:
+        return np.full(a.shape[1], math.nan)
+    covariance = rss / spare * np.linalg.inv(a.T @ a)
+    out: np.ndarray = np.sqrt(np.diag(covariance))
+    return out
 
 
 class InputStage:
