@@ -86,4 +86,3 @@ def test_the_controller_refuses_a_target_off_the_object_or_with_both_kinds():
         built.controller.set_target(wrench=np.zeros(6), force=5.0)
     with pytest.raises(ConfigError, match="must exceed the contact threshold"):
         built.controller.set_target(force=0.1)
-
