@@ -128,3 +128,32 @@ def test_a_path_that_leaves_the_scan_is_refused_with_the_grid_extent():
         build(spec.replace({"path.length": 0.4}), folder)
     with pytest.raises(ConfigError, match=r"needs object\.file"):
         build(spec.replace({"object.file": None}), folder)
+
+
+def test_curvatures_are_those_of_the_shape_and_of_the_normals_turn_by_finite_differences():
+    radius = 0.25
+    dome = _field(lambda u, v: np.sqrt(radius**2 - u**2 - v**2) - radius)
+    trough = _field(lambda u, v: radius - np.sqrt(radius**2 - u**2))  # a bowl along u only
+    for u, v in [(0.0, 0.0), (0.05, -0.03), (-0.07, 0.06)]:
+        p = dome.origin + u * dome.u_axis + v * dome.v_axis
+        assert dome.curvatures(p) == pytest.approx((1 / radius, 1 / radius), rel=1e-3)
+        k1, k2 = trough.curvatures(trough.origin + u * trough.u_axis + v * trough.v_axis)
+        assert k1 == pytest.approx(0.0, abs=1e-3)
+        assert k2 == pytest.approx(-1 / radius, rel=1e-3)
+    assert Sphere([0.0, 0, 0], 0.2, [0.0, 0, 1], 1e4, 0.0).curvatures(np.zeros(3)) == (5.0, 5.0)
+    assert Plane([0.0, 0, 0], [0.0, 0, 1], 1e4, 0.0).curvatures(np.zeros(3)) == (0.0, 0.0)
+    # on a wavy part: the shape operator is the turn of the normal along the surface
+    wavy = _field(lambda u, v: 0.004 * np.cos(20 * u) + 0.002 * np.sin(15 * v + 8 * u))
+    h = 1e-6
+    for u, v in [(0.02, 0.01), (-0.05, 0.04), (0.07, -0.06)]:
+        on = wavy.origin + u * wavy.u_axis + v * wavy.v_axis
+        on = on + wavy.penetration(on) * wavy.surface_normal(on)  # onto the surface
+        n = wavy.surface_normal(on)
+        e1 = np.cross(n, wavy.v_axis)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        turn = np.array([[ei @ (wavy.surface_normal(on + h * ej) - wavy.surface_normal(on - h * ej))
+                          / (2 * h) for ej in (e1, e2)] for ei in (e1, e2)])  # fmt: skip
+        # convex (positive): the normal turns the way the point moves, t·dn/ds > 0
+        expected = np.sort(np.linalg.eigvalsh(0.5 * (turn + turn.T)))[::-1]
+        np.testing.assert_allclose(wavy.curvatures(on), expected, atol=1e-3)

@@ -57,6 +57,14 @@ class _ContactLaw:
     def surface_normal(self, position: np.ndarray) -> np.ndarray:
         raise NotImplementedError  # pragma: no cover
 
+    def curvatures(self, position: np.ndarray) -> tuple[float, float]:
+        """The principal curvatures [1/m] at the surface point nearest ``position``.
+
+        Positive where the surface bends away from the tool (convex, as a sphere seen
+        from outside), negative where it bends towards it (a bowl); larger first.
+        """
+        raise NotImplementedError  # pragma: no cover
+
     def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray | None:
         """Force on the tool [N], base frame: normal and friction; None without contact."""
         f = self.normal_force(position, velocity)
@@ -206,6 +214,11 @@ class Plane(_ContactLaw):
         del position
         return self.normal
 
+    def curvatures(self, position: np.ndarray) -> tuple[float, float]:
+        """The principal curvatures [1/m]: a plane has none."""
+        del position
+        return 0.0, 0.0
+
     def along(self, start: np.ndarray, tangent: np.ndarray, distance: float
               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """A point along the surface, and the rotation of a frame carried there.
@@ -284,6 +297,11 @@ class Sphere(_ContactLaw):
         r = position - self.center
         out: np.ndarray = r / max(float(np.linalg.norm(r)), 1e-12)
         return out
+
+    def curvatures(self, position: np.ndarray) -> tuple[float, float]:
+        """The principal curvatures [1/m]: 1/R both ways (convex)."""
+        del position
+        return 1.0 / self.radius, 1.0 / self.radius
 
     def penetration(self, position: np.ndarray) -> float:
         """Depth δ [m] of the tool point below the surface (negative when outside)."""
@@ -367,6 +385,11 @@ class Cylinder(Sphere):
         r = self._radial(position)
         out: np.ndarray = r / max(float(np.linalg.norm(r)), 1e-12)
         return out
+
+    def curvatures(self, position: np.ndarray) -> tuple[float, float]:
+        """The principal curvatures [1/m]: 1/R around the axis, none along it."""
+        del position
+        return 1.0 / self.radius, 0.0
 
     def penetration(self, position: np.ndarray) -> float:
         """Depth δ [m] of the tool point below the surface (negative when outside)."""
@@ -538,6 +561,26 @@ class HeightField(_ContactLaw):
         n = self.surface_normal(position)
         force = self.stiffness * depth - self.damping * float(n @ velocity)
         return force if force > 0.0 else 0.0
+
+    def curvatures(self, position: np.ndarray) -> tuple[float, float]:
+        r"""The principal curvatures [1/m] over ``position`` (clamped to the grid).
+
+        The eigenvalues of the shape operator :math:`-I^{-1} I\!I` of the graph
+        w = h(u, v): :math:`I = \begin{pmatrix}1 + h_u^2 & h_u h_v\\ h_u h_v & 1 + h_v^2
+        \end{pmatrix}`, :math:`I\!I = \nabla^2 h / \sqrt{1 + |\nabla h|^2}` (the sign
+        makes a dome positive).
+        """
+        u, v, _ = self.coordinates(position).tolist()
+        u = min(max(u, float(self.grid_u[0])), float(self.grid_u[-1]))
+        v = min(max(v, float(self.grid_v[0])), float(self.grid_v[-1]))
+        s = self._spline
+        _, hu, hv = self._local_slope(u, v)
+        huu, hvv = float(s.ev(u, v, dx=2)), float(s.ev(u, v, dy=2))
+        huv = float(s.ev(u, v, dx=1, dy=1))
+        first = np.array([[1.0 + hu * hu, hu * hv], [hu * hv, 1.0 + hv * hv]])
+        second = np.array([[huu, huv], [huv, hvv]]) / math.sqrt(1.0 + hu * hu + hv * hv)
+        k = np.sort(np.linalg.eigvals(-np.linalg.solve(first, second)).real)[::-1]
+        return float(k[0]), float(k[1])
 
     def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
         """Where the tool point rests while pressing with ``force`` [N], over ``reference``."""
