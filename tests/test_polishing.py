@@ -260,3 +260,20 @@ def test_a_circle_leaves_along_its_direction_closes_and_is_polished_on_the_plane
     assert p.contact_losses == 0
     assert p.force_rms_error <= 0.03 * 10.0
     assert p.path_error_rms <= 1e-3
+
+
+def test_a_set_tilt_leans_the_tool_forward_along_the_stroke_and_keeps_the_force():
+    spec = paper.scenario("polish-plane-ur5").replace({"path.tilt": 10.0})
+    built = build(spec)
+    r = built.run()
+    p = summarise_path(r, built)  # the tool angle error is taken from the tilt
+    assert p.force_rms_error <= 0.03 * 10.0
+    assert p.contact_losses == 0
+    assert p.tool_angle_error_max_deg <= 2.0
+    axis = built.robot.pose(r.q[-1])[:3, 2]  # from the flange to the tool tip
+    normal = built.plane.surface_normal(r.position[-1])
+    assert np.degrees(np.arccos(-axis @ normal)) == pytest.approx(10.0, abs=0.5)
+    direction = built.controller.supervisor.path.direction
+    assert axis @ direction < 0.0  # the tip trails: the flange leads along the stroke
+    with pytest.raises(ConfigError, match="tilt needs a path with a dwell > 0"):
+        build(spec.replace({"path.dwell": 0.0}))

@@ -113,7 +113,8 @@ class PathSummary:
         path_error_rms: RMS of the tool point's distance from the desired path point,
             in the surface's local tangent plane [m].
         tool_angle_error_max_deg: largest angle between the tool's z axis and the
-            direction into the surface at the tool point (the local normal) [deg].
+            direction into the surface at the tool point (the local normal) [deg]; with
+            a ``path.tilt``, the largest difference between that angle and the tilt.
         samples: samples in the stroke.
     """
 
@@ -153,6 +154,8 @@ def summarise_path(result: SimulationResult, built: Any) -> PathSummary:
     tangential = offset - normals * np.sum(offset * normals, axis=1)[:, None]
     axes = np.array([built.robot.pose(q)[:3, 2] for q in result.q[inside]])
     angles = np.degrees(np.arccos(np.clip(np.sum(axes * -normals, axis=1), -1.0, 1.0)))
+    spec = getattr(getattr(built, "scenario", None), "path", None)
+    angles = np.abs(angles - abs(spec.tilt if spec is not None else 0.0))
     touching = force > 0.0
     losses = int(np.sum(touching[:-1] & ~touching[1:]))
     return PathSummary(

@@ -47,7 +47,7 @@ from cmffc.control.types import Mode
 from cmffc.environment import Surface
 from cmffc.exceptions import ConfigError
 from cmffc.path import Path
-from cmffc.spatial import CartesianReference, minimal_rotation
+from cmffc.spatial import CartesianReference, axis_rotation, minimal_rotation
 from cmffc.trajectory import Approach414
 
 __all__ = ["Phase", "Supervisor"]
@@ -106,6 +106,10 @@ class Supervisor:
         path: a stroke along the surface, started ``path.dwell`` after the switch ends.
         task_rotation: the task frame's axes in the base frame (columns), 3×3; the force
             axes and S are then task axes. None: the base axes.
+        tilt: the tool's lean from the normal during the path [rad], |tilt| < π/2: a
+            rotation about the tool point and the axis across the first stroke
+            (normal × direction), reached smoothly over the path's dwell (> 0) and
+            carried along the surface with the normal.
     """
 
     def __init__(
@@ -125,6 +129,7 @@ class Supervisor:
         transfer: bool = False,
         path: Path | None = None,
         task_rotation: np.ndarray | None = None,
+        tilt: float = 0.0,
     ) -> None:
         if not (np.isfinite(desired_force) and desired_force > 0):
             raise ConfigError(f"desired_force = {desired_force!r} N; it must be finite and > 0")
@@ -160,6 +165,14 @@ class Supervisor:
         self.target = target
         self.transfer = transfer
         self.path = None if path is None else path.on_plane(plane.normal)
+        if not (math.isfinite(tilt) and abs(tilt) < 0.5 * math.pi):
+            raise ConfigError(f"tilt = {tilt!r} rad; it must be finite and below pi/2 in size")
+        if tilt != 0.0 and (self.path is None or not self.path.dwell > 0.0):
+            raise ConfigError("a tilt needs a path with a dwell > 0 (the tool leans over it)")
+        self.tilt = float(tilt)
+        #: the axis the tool leans about (base frame, at the rest point), or None
+        self._lean_axis = None if self.path is None else np.cross(plane.normal,
+                                                                  self.path.direction)  # fmt: skip
         self.task_rotation = None if task_rotation is None else np.asarray(task_rotation, float)
         self._task0 = self.task_rotation
         #: desired wrench on the tool (force; moment) [N; N·m], base frame: Fd along the
@@ -378,8 +391,14 @@ class Supervisor:
             rotation = turn @ d.rotation if self._target_turns else self._target[:3, :3].copy()
             return Phase(FORCE, rest.selection, CartesianReference(
                 position, rotation, np.zeros(6), np.zeros(6)))  # fmt: skip
-        if self.path is None or t <= self.path_start:
+        if self.path is None:
             return rest
+        if t <= self.path_start:
+            if self.tilt == 0.0:
+                return rest
+            d = rest.desired
+            return Phase(FORCE, rest.selection, CartesianReference(
+                d.position, self._lean(t) @ d.rotation, d.velocity, d.acceleration))  # fmt: skip
         shift, velocity, acceleration = self.path(t - self.path_start)
         distance = float(np.linalg.norm(shift))
         d = rest.desired
@@ -392,8 +411,17 @@ class Supervisor:
         self.desired_wrench[:3] = self.desired_force * (turn @ self.plane.normal)
         vel, acc = np.zeros(6), np.zeros(6)
         vel[:3], acc[:3] = turn @ velocity, turn @ acceleration  # along the surface
+        rotation = turn @ (self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation)
         return Phase(FORCE, rest.selection,
-                     CartesianReference(position, turn @ d.rotation, vel, acc))  # fmt: skip
+                     CartesianReference(position, rotation, vel, acc))  # fmt: skip
+
+    def _lean(self, t: float) -> np.ndarray:
+        """The tilt's rotation at ``t`` [s]: smoothly from none to ``tilt`` over the dwell."""
+        assert self.path is not None
+        assert self._lean_axis is not None
+        dwell = self.path.dwell
+        r = min(max((t - (self.path_start - dwell)) / dwell, 0.0), 1.0)
+        return axis_rotation(self._lean_axis, self.tilt * _smoothstep(r))
 
 
 def _quintic_to_rest(

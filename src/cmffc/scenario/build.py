@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -355,6 +356,7 @@ def _supervisor(scenario: Scenario, approach: Approach414, plane: Surface,
         transfer=c.switch_transfer == "offset",
         path=_path(scenario, plane.normal, folder),
         task_rotation=task_rotation(scenario, plane.normal),
+        tilt=math.radians(scenario.path.tilt) if scenario.path else 0.0,
     )  # fmt: skip
 
 

@@ -329,6 +329,12 @@ class PathSpec(_Strict):
     speed: Positive = _key("the tangential cruising speed", "m/s")
     ramp_time: Positive = _key("time to reach the speed, and to stop", "s", default=0.5)
     dwell: NonNegative = _key("time in force mode before the stroke starts", "s", default=0.5)
+    tilt: Annotated[float, Field(gt=-60.0, lt=60.0, allow_inf_nan=False)] = _key(
+        "the tool's lean from the normal along the path (a lead angle), about the axis "
+        "across the first stroke, normal x direction; reached over the dwell",
+        "deg",
+        default=0.0,
+    )
 
 
 class SimulationSpec(_Strict):
