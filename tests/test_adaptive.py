@@ -114,6 +114,25 @@ def test_the_adaptive_damping_falls_gradually_in_contact_and_rises_at_once():
     )
 
 
+def test_the_first_contact_sample_bounds_the_stiffness_and_its_design_applies_at_once():
+    policy, spec = _policy()
+    base, force_mode = np.full(6, 20.0), np.zeros(6)
+    n = policy.normal
+    v, f, dt = 0.0184, 1.2, spec.simulation.dt
+    policy.observe(np.zeros(3), np.zeros(3), np.zeros(6))  # free: the approach
+    assert policy.apply(base, base, base, base, np.ones(6))[0] == policy.prior_damping
+    policy.observe(-1e-4 * n, -v * n, f * np.concatenate((n, np.zeros(3))))
+    # met within the last sample, so at most v dt deep: Km >= f / (v dt)
+    assert policy.impact_stiffness == pytest.approx(f / (v * dt), rel=1e-12)
+    bd = policy.apply(base, base, base, base, force_mode)[0]
+    assert bd == pytest.approx(policy.design_damping(f / (v * dt)))  # not the prior's
+    assert bd < policy.prior_damping * 0.5  # at once, not halving per sample
+    policy.reset()
+    policy.observe(np.zeros(3), np.zeros(3), np.zeros(6))
+    policy.observe(np.zeros(3), -1e-4 * n, 1e3 * np.concatenate((n, np.zeros(3))))
+    assert policy.impact_stiffness == policy.prior_stiffness  # never above the stiffest
+
+
 def test_out_of_contact_the_force_mode_seeks_the_object_at_the_safe_speed():
     policy, spec = _policy()
     base = np.full(6, 20.0)

@@ -49,3 +49,9 @@ def test_rsi_pair_example_runs_in_lockstep(tmp_path):
     out = run("rsi_pair_puma560.py", "--duration", "2", cwd=tmp_path)
     assert "listening on" in out
     assert "late 0," in out
+
+
+def test_the_scanned_part_of_the_height_field_example_is_what_its_script_writes(tmp_path):
+    run("heightfield/make_part.py", cwd=tmp_path)
+    written = (tmp_path / "wavy-part.csv").read_text()
+    assert written == (EXAMPLES / "heightfield" / "wavy-part.csv").read_text()

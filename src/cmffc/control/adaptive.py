@@ -209,6 +209,12 @@ class AdaptiveDamping:
     push_speed: float = math.inf
     #: Kf·(Fd − f) at the last sample [N] (the force mode's push, Bd·Ẋ)
     push: float = 0.0
+    #: the controller's sample time [s] (for the first impact's stiffness bound)
+    sample_time: float = math.nan
+    #: the prior's stiffness [N/m]: the stiffest object expected
+    prior_stiffness: float = math.inf
+    #: the stiffness the first contact sample implies [N/m] (NaN before it)
+    impact_stiffness: float = math.nan
     _free: int = 0
 
     def reset(self) -> None:
@@ -219,6 +225,7 @@ class AdaptiveDamping:
         self.design_stiffness = math.nan
         self.last_damping = math.nan
         self.changes = 0
+        self.impact_stiffness = math.nan
         self._free = 0
 
     def observe(self, position: np.ndarray, velocity: np.ndarray, wrench: np.ndarray) -> None:
@@ -226,6 +233,15 @@ class AdaptiveDamping:
         n = self.normal
         force = float(wrench[:3] @ n)  # the object pushes along its outward normal
         if force > self.estimator.force_threshold:
+            if not self.in_contact and math.isnan(self.impact_stiffness):
+                # the first contact: the tool met the surface within the last sample, so it
+                # is at most v·Δt deep: Km ≳ f / (v·Δt) (the object's damping adds, which
+                # errs on the stiff side)
+                speed = -float(velocity @ n)
+                if speed > 0.0 and math.isfinite(self.sample_time):
+                    self.impact_stiffness = min(force / (speed * self.sample_time),
+                                                self.prior_stiffness)  # fmt: skip
+                    self.last_damping = math.nan  # its design applies at once
             self.in_contact, self._free = True, 0
         else:  # contact is lost only after LOSS_SAMPLES samples without force in a row
             self._free += 1
@@ -276,11 +292,17 @@ class AdaptiveDamping:
         e = self.estimator
         if e.changes != self.changes:  # a new object: back to the prior until it converges
             self.changes, self.design_stiffness = e.changes, math.nan
+            self.impact_stiffness = self.prior_stiffness  # the first contact's bound is stale
         if e.converged and not e.stiffness <= self.design_stiffness:  # NaN-safe maximum
             self.design_stiffness = e.stiffness
         known = math.isfinite(self.design_stiffness)
         if self.in_contact:
-            wanted = self.design_damping(self.design_stiffness) if known else self.prior_damping
+            if known:
+                wanted = self.design_damping(self.design_stiffness)
+            elif math.isfinite(self.impact_stiffness):
+                wanted = self.design_damping(self.impact_stiffness)
+            else:
+                wanted = self.prior_damping
             if selection[self.axis] < 1.0 and self.push > 0.0:
                 wanted = max(wanted, self.push / self._push_cap())
         elif selection[self.axis] < 1.0:  # force mode, no contact: seek it, slowly enough
