@@ -277,3 +277,14 @@ def test_a_set_tilt_leans_the_tool_forward_along_the_stroke_and_keeps_the_force(
     assert axis @ direction < 0.0  # the tip trails: the flange leads along the stroke
     with pytest.raises(ConfigError, match="tilt needs a path with a dwell > 0"):
         build(spec.replace({"path.dwell": 0.0}))
+
+
+def test_a_sensor_mounted_above_the_tool_and_turned_keeps_the_polishing_targets():
+    spec = paper.scenario("polish-sphere-ur5").replace(
+        {"sensor.mount_offset": [0.0, 0.0, -0.12], "sensor.mount_abc_deg": [30.0, 0.0, 0.0]}
+    )
+    built = build(spec)
+    p = summarise_path(built.run(), built)
+    assert p.force_rms_error <= 0.03 * 10.0
+    assert p.contact_losses == 0
+    assert p.tool_angle_error_max_deg <= 2.0

@@ -145,3 +145,47 @@ def test_a_scenario_sensor_with_taring_and_compensation_keeps_the_paper_press():
     s = untared.run().summary()
     shift = s.steady_state_error - base.steady_state_error
     assert 0.5 * abs(offset) <= shift * np.sign(-offset) <= abs(offset)
+
+
+def test_a_mounted_sensor_reads_the_contact_at_its_origin_and_the_controller_turns_it_back():
+    from cmffc.rsi.protocol import abc_to_rotation
+    from cmffc.sensor import Mount
+
+    mount = Mount(abc_to_rotation(30.0, -10.0, 5.0), np.array([0.01, 0.0, -0.12]))
+    sensor = SimulatedSensor(TOOL, BIAS, mount=mount)
+    compensate = Compensation(TOOL, BIAS, mount=mount)
+    rng = np.random.default_rng(8)
+    for r in _rotations(20, seed=4):
+        wrench = rng.normal(0.0, 10.0, 6)
+        reading = sensor.read(wrench, r)
+        np.testing.assert_allclose(compensate(reading, r), wrench, atol=1e-9)
+    # a pure force at the tool point is a moment at a sensor 0.12 m above it
+    r = np.eye(3)
+    force = np.array([5.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    local = mount.to_sensor(force, r)
+    lever = mount.offset  # tool point -> sensor, tool = base here
+    np.testing.assert_allclose(mount.rotation @ local[3:], -np.cross(lever, force[:3]), atol=1e-12)
+    with pytest.raises(ConfigError, match="rotation"):
+        Mount(np.diag([1.0, 1.0, -1.0]))
+
+
+def test_identify_tool_takes_the_tools_orientation_and_the_mount(tmp_path, capsys):
+    import json
+
+    from cmffc.cli import main
+    from cmffc.rsi.protocol import abc_to_rotation
+    from cmffc.sensor import write_static_log
+
+    mount = abc_to_rotation(45.0, 0.0, 0.0)
+    sensor = SimulatedSensor(TOOL, BIAS, noise=0.05, torque_noise=0.005, seed=2)
+    tool_rotations = _rotations(10, seed=5)
+    readings = [sensor.read(np.zeros(6), r @ mount) for r in tool_rotations]
+    log = tmp_path / "static.csv"
+    write_static_log(log, tool_rotations, readings)  # RSI reports the tool's orientation
+    assert main(["identify-tool", str(log), "--json", "--mount-abc-deg", "45", "0", "0"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert fit["mass"] == pytest.approx(1.5, rel=0.02)
+    assert np.linalg.norm(np.array(fit["center_of_mass"]) - TOOL.center_of_mass) <= 0.002
+    assert main(["identify-tool", str(log), "--json"]) == 0  # read as the sensor's: wrong
+    wrong = json.loads(capsys.readouterr().out)
+    assert np.linalg.norm(np.array(wrong["center_of_mass"]) - TOOL.center_of_mass) > 0.005

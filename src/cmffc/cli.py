@@ -302,6 +302,10 @@ def _cmd_identify_tool(args: argparse.Namespace) -> int:
     from cmffc.sensor import identify_tool, read_static_log
 
     rotations, readings = read_static_log(args.log)
+    if args.mount_abc_deg is not None:  # the log holds the tool's orientation
+        from cmffc.rsi.protocol import abc_to_rotation
+
+        rotations = rotations @ abc_to_rotation(*args.mount_abc_deg)
     fit = identify_tool(rotations, readings)
     if args.out:
         from cmffc.plotting import plot_tool_fit, save_figure
@@ -402,6 +406,11 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ident.add_argument("log", help="CSV with columns A, B, C [deg] and fx, fy, fz, tx, ty, tz")
     ident.add_argument("--json", action="store_true", help="print the fit as JSON")
+    ident.add_argument("--mount-abc-deg", type=float, nargs=3, metavar=("A", "B", "C"),
+                       help="the log's A, B, C are the tool's orientation (as RSI reports "
+                            "it) and the sensor is mounted thus in the tool frame (the "
+                            "scenario's sensor.mount_abc_deg); default: they are the "
+                            "sensor's")  # fmt: skip
     ident.add_argument(
         "--out",
         help="write identify-tool.png (the mass estimate as poses are "

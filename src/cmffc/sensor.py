@@ -20,8 +20,12 @@ compliance model. Three pieces, each usable alone:
   the residual. The force gives m and the force bias: :math:`f = m R^T g + b_f`; the
   moment then gives m·c and the moment bias: :math:`\tau = -[R^T g]_\times (m c) + b_\tau`.
 
-Choice, stated: the sensor frame is the tool frame (the sensor's origin at the tool point,
-its axes the tool's), so the contact wrench needs no lever-arm transform. The tool's mass
+The sensor's frame S sits on the tool as :class:`Mount` says: its axes :math:`R_m` and
+origin :math:`t_m` in the tool frame T (by default the tool frame itself). With the tool's
+rotation :math:`R_T`, the sensor's is :math:`R_S = R_T R_m`; a contact wrench (f, τ) at the
+tool point reads :math:`f_s = R_S^T f`, :math:`\tau_s = R_S^T(\tau - (R_T t_m) \times f)` at
+the sensor, and the controller turns a reading back the same way. The tool's centre of
+mass is given in the sensor frame (where :func:`identify_tool` finds it). The tool's mass
 loads the sensor; the arm's dynamics do not carry it (the robot controller is told its
 load, as on a real arm).
 """
@@ -42,6 +46,7 @@ __all__ = [
     "LOG_COLUMNS",
     "Compensation",
     "InputStage",
+    "Mount",
     "SensorPipeline",
     "SimulatedSensor",
     "ToolFit",
@@ -64,6 +69,47 @@ def _vector(value: npt.ArrayLike, size: int, name: str) -> np.ndarray:
     if out.shape != (size,) or not np.all(np.isfinite(out)):
         raise ConfigError(f"{name} = {value!r}; it must be {size} finite numbers")
     return out
+
+
+@dataclass(frozen=True)
+class Mount:
+    """Where the sensor sits on the tool: its frame in the tool frame.
+
+    Attributes:
+        rotation: the sensor's axes in the tool frame (columns), 3×3, a rotation.
+        offset: the sensor's origin in the tool frame [m], (3,); e.g. (0, 0, -0.12) for a
+            sensor 0.12 m above the tool point on the tool's z axis.
+    """
+
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.rotation, dtype=float)
+        if r.shape != (3, 3) or not np.all(np.isfinite(r)) or not (
+                np.allclose(r @ r.T, np.eye(3), atol=1e-9) and np.linalg.det(r) > 0):  # fmt: skip
+            raise ConfigError(f"sensor mount rotation = {self.rotation!r}; give a 3x3 rotation")
+        object.__setattr__(self, "rotation", r)
+        object.__setattr__(self, "offset", _vector(self.offset, 3, "sensor mount offset [m]"))
+
+    def sensor_rotation(self, tool_rotation: np.ndarray) -> np.ndarray:
+        """The sensor's rotation in the base frame, :math:`R_T R_m`."""
+        out: np.ndarray = tool_rotation @ self.rotation
+        return out
+
+    def to_sensor(self, wrench: np.ndarray, tool_rotation: np.ndarray) -> np.ndarray:
+        """A wrench at the tool point, base frame [N; N·m] → at the sensor, in its frame."""
+        r_s = self.sensor_rotation(tool_rotation)
+        lever = tool_rotation @ self.offset  # tool point → sensor origin, base frame
+        moment = wrench[3:] - np.cross(lever, wrench[:3])
+        return np.concatenate((r_s.T @ wrench[:3], r_s.T @ moment))
+
+    def to_tool_point(self, local: np.ndarray, tool_rotation: np.ndarray) -> np.ndarray:
+        """A wrench at the sensor, in its frame → at the tool point, base frame [N; N·m]."""
+        r_s = self.sensor_rotation(tool_rotation)
+        force = r_s @ local[:3]
+        moment = r_s @ local[3:] + np.cross(tool_rotation @ self.offset, force)
+        return np.concatenate((force, moment))
 
 
 @dataclass(frozen=True)
@@ -100,6 +146,7 @@ class SimulatedSensor:
         noise: RMS of the Gaussian noise on each force axis [N], ≥ 0.
         torque_noise: RMS on each moment axis [N·m], ≥ 0.
         seed: seed of the noise generator (the same seed gives the same readings).
+        mount: where the sensor sits on the tool.
     """
 
     tool: ToolLoad
@@ -107,6 +154,7 @@ class SimulatedSensor:
     noise: float = 0.0
     torque_noise: float = 0.0
     seed: int = 0
+    mount: Mount = field(default_factory=Mount)
 
     def __post_init__(self) -> None:
         self.bias = _vector(self.bias, 6, "sensor bias [N; N m]")
@@ -121,10 +169,16 @@ class SimulatedSensor:
         self._rng = np.random.default_rng(self.seed)
 
     def read(self, wrench: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        """The reading in the sensor frame for a contact ``wrench`` (base frame) [N; N·m]."""
-        local = np.concatenate((rotation.T @ wrench[:3], rotation.T @ wrench[3:]))
+        """The reading in the sensor frame [N; N·m].
+
+        Args:
+            wrench: the contact wrench at the tool point, base frame [N; N·m].
+            rotation: the tool's rotation in the base frame.
+        """
+        local = self.mount.to_sensor(wrench, rotation)
         noise = self._rng.standard_normal(6) * np.repeat([self.noise, self.torque_noise], 3)
-        out: np.ndarray = local + self.tool.wrench(rotation) + self.bias + noise
+        weight = self.tool.wrench(self.mount.sensor_rotation(rotation))
+        out: np.ndarray = local + weight + self.bias + noise
         return out
 
 
@@ -139,6 +193,7 @@ class Compensation:
         cutoff: low-pass cutoff [Hz], or None for no filter; below the Nyquist frequency.
         dt: sampling time [s] (needed with a cutoff).
         order: the Butterworth filter's order.
+        mount: where the sensor sits on the tool (default: the tool frame).
     """
 
     def __init__(
@@ -148,8 +203,10 @@ class Compensation:
         cutoff: float | None = None,
         dt: float | None = None,
         order: int = 2,
+        mount: Mount | None = None,
     ) -> None:
         self.tool = tool
+        self.mount = mount or Mount()
         self.bias = np.zeros(6) if bias is None else _vector(bias, 6, "compensation bias")
         self._sos: np.ndarray | None = None
         if cutoff is not None:
@@ -169,12 +226,21 @@ class Compensation:
         """Forget the filter's state (it restarts from the next reading)."""
         self._state: np.ndarray | None = None
 
+    def weight(self, rotation: np.ndarray) -> np.ndarray:
+        """The known tool's weight in the sensor frame [N; N·m] at tool ``rotation``."""
+        if self.tool is None:
+            return np.zeros(6)
+        return self.tool.wrench(self.mount.sensor_rotation(rotation))
+
     def __call__(self, reading: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        """The contact wrench in the base frame [N; N·m] from a sensor-frame ``reading``."""
-        local = reading - self.bias
-        if self.tool is not None:
-            local = local - self.tool.wrench(rotation)
-        base = np.concatenate((rotation @ local[:3], rotation @ local[3:]))
+        """The contact wrench at the tool point, base frame [N; N·m].
+
+        Args:
+            reading: the sensor's reading in its frame [N; N·m].
+            rotation: the tool's rotation in the base frame.
+        """
+        local = reading - self.bias - self.weight(rotation)
+        base = self.mount.to_tool_point(local, rotation)
         if self._sos is None:
             return base
         import scipy.signal
@@ -311,8 +377,7 @@ class InputStage:
     def __call__(self, reading: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """The contact wrench [N; N·m] (base frame) from a sensor-frame ``reading``."""
         if len(self._tare) < self.tare_samples:
-            tool = self.compensation.tool
-            self._tare.append(reading - (tool.wrench(rotation) if tool is not None else 0.0))
+            self._tare.append(reading - self.compensation.weight(rotation))
             if len(self._tare) == self.tare_samples:
                 self.compensation.bias = np.mean(self._tare, axis=0)
             return np.zeros(6)

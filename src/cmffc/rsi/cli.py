@@ -12,6 +12,7 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 from cmffc.outputs import staging
 from cmffc.scenario import Built, Scenario, build, load
+from cmffc.scenario.build import sensor_mount
 
 if TYPE_CHECKING:
     from cmffc.servo import ComputedTorque, ResolvedAcceleration
@@ -76,7 +77,7 @@ def _compensation(built: Any, cycle: float) -> Any:
         return Compensation(None)
     tool = ToolLoad(spec.tool_mass, np.asarray(spec.tool_center_of_mass))
     return Compensation(tool if spec.gravity_compensation else None, None, spec.filter_cutoff,
-                        cycle)  # fmt: skip
+                        cycle, mount=sensor_mount(spec))  # fmt: skip
 
 
 def _targets(text: str | None) -> Any:
@@ -112,7 +113,8 @@ def _compensated(args: argparse.Namespace, config: Any, built: Built, cycle: flo
                           f"{args.force_frame!r}")  # fmt: skip
     tool = ToolLoad(spec.tool_mass, np.asarray(spec.tool_center_of_mass))
     stage = InputStage(Compensation(tool if spec.gravity_compensation else None, None,
-                                    spec.filter_cutoff, cycle), spec.tare_samples)  # fmt: skip
+                                    spec.filter_cutoff, cycle, mount=sensor_mount(spec)),
+                       spec.tare_samples)  # fmt: skip
     return CompensatedForce(TagForce(config, args.force_tag, "raw"), stage)
 
 
@@ -131,7 +133,9 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
     if args.compensate:
         force = _compensated(args, config, built, cycle)
     elif args.force_source == "tag":
-        force = TagForce(config, args.force_tag, args.force_frame or "base")
+        spec = built.scenario.sensor
+        force = TagForce(config, args.force_tag, args.force_frame or "base",
+                         sensor_mount(spec) if spec is not None else None)  # fmt: skip
     elif args.force_source.startswith("udp:"):
         force = UdpForce(parse_address(args.force_source[4:], "--force-source udp:"))
     elif args.force_source.startswith("netft:"):
@@ -262,7 +266,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                           "wrench; see cmffc.rsi.targets)")  # fmt: skip
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
     rsi.add_argument(
-        "--force-frame", help="'base' (default), 'tool' or 'sensor' (= the tool frame)"
+        "--force-frame",
+        help="'base' (default), 'tool', or 'sensor' (the scenario's "
+        "[sensor] mount_offset/mount_abc_deg; the tool frame without)",
     )
     rsi.add_argument("--compensate", action="store_true",
                      help="the force tag is a raw sensor reading (sensor frame, tool weight "

@@ -12,7 +12,7 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 from cmffc.rsi.config import RsiConfig
 from cmffc.rsi.protocol import RobotPacket
-from cmffc.sensor import InputStage
+from cmffc.sensor import InputStage, Mount
 
 __all__ = ["CompensatedForce", "ForceSource", "TagForce", "UdpForce"]
 
@@ -32,13 +32,17 @@ class TagForce:
         config: the RSI configuration; its first non-internal six-value ``SEND`` element
             is the force unless ``name`` is given.
         name: the element's name.
-        frame: ``"base"`` if the values are in the base frame, ``"tool"`` (or
-            ``"sensor"``: cmffc's sensor frame is the tool frame) if in the tool frame (then
-            rotated with the measured tool orientation); ``"raw"``: the values as they
-            are, for :class:`CompensatedForce`.
+        frame: ``"base"`` if the values are in the base frame; ``"tool"`` if in the tool
+            frame at the tool point (then rotated with the measured tool orientation);
+            ``"sensor"`` if in the sensor's frame at its origin (``mount``; then turned
+            and moved to the tool point); ``"raw"``: the values as they are, for
+            :class:`CompensatedForce`.
+        mount: where the sensor sits on the tool (for ``"sensor"``; default: the tool
+            frame).
     """
 
-    def __init__(self, config: RsiConfig, name: str | None = None, frame: str = "base") -> None:
+    def __init__(self, config: RsiConfig, name: str | None = None, frame: str = "base",
+                 mount: Mount | None = None) -> None:  # fmt: skip
         self.name = name or config.force_element()
         if self.name is None:
             raise ConfigError(
@@ -48,7 +52,8 @@ class TagForce:
         config.require_send(self.name, "the force reading")
         if frame not in ("base", "tool", "sensor", "raw"):
             raise ConfigError(f"--force-frame {frame!r}; use 'base', 'tool' or 'sensor'")
-        self.frame = "tool" if frame == "sensor" else frame
+        self.frame = frame
+        self.mount = mount or Mount()
 
     def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
         """The reading from the packet (None if the packet lacks it)."""
@@ -59,6 +64,8 @@ class TagForce:
         if self.frame == "tool":
             r = pose[:3, :3]
             wrench = np.concatenate((r @ wrench[:3], r @ wrench[3:]))
+        elif self.frame == "sensor":
+            wrench = self.mount.to_tool_point(wrench, pose[:3, :3])
         return wrench
 
 

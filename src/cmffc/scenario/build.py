@@ -22,7 +22,7 @@ from cmffc.results import SimulationResult
 from cmffc.robot import Robot
 from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
 from cmffc.scenario.schema import RobotSpec, SafetySpec, Scenario, ServoSpec, load
-from cmffc.sensor import Compensation, SensorPipeline, SimulatedSensor, ToolLoad
+from cmffc.sensor import Compensation, Mount, SensorPipeline, SimulatedSensor, ToolLoad
 from cmffc.servo import make_servo
 from cmffc.simulate import Servo, Settings, simulate
 from cmffc.trajectory import Approach414
@@ -185,11 +185,20 @@ def _sensor(scenario: Scenario) -> SensorPipeline | None:
     if spec is None:
         return None
     tool = ToolLoad(spec.tool_mass, np.asarray(spec.tool_center_of_mass))
+    mount = sensor_mount(spec)
     sensor = SimulatedSensor(tool, np.asarray(spec.bias), spec.noise, spec.torque_noise,
-                             spec.seed)  # fmt: skip
+                             spec.seed, mount)  # fmt: skip
     compensation = Compensation(tool if spec.gravity_compensation else None, None,
-                                spec.filter_cutoff, scenario.simulation.dt)  # fmt: skip
+                                spec.filter_cutoff, scenario.simulation.dt,
+                                mount=mount)  # fmt: skip
     return SensorPipeline(sensor, compensation, spec.tare_samples)
+
+
+def sensor_mount(spec: Any) -> Mount:
+    """The :class:`~cmffc.sensor.Mount` of a ``[sensor]`` section."""
+    from cmffc.rsi.protocol import abc_to_rotation
+
+    return Mount(abc_to_rotation(*spec.mount_abc_deg), np.asarray(spec.mount_offset))
 
 
 def task_rotation(scenario: Scenario, normal: np.ndarray) -> np.ndarray | None:

@@ -271,14 +271,25 @@ class SafetySpec(_Strict):
 class SensorSpec(_Strict):
     """The force/torque sensor between flange and tool (:mod:`cmffc.sensor`).
 
-    The simulated sensor reads, in the tool frame, the contact wrench plus the tool's
-    weight, a bias and noise; the controller's input stage takes them off again (as far as
-    it is told to) and filters. Without this section the controller reads the true wrench.
+    The simulated sensor reads, in its frame, the contact wrench plus the tool's weight, a
+    bias and noise; the controller's input stage takes them off again (as far as it is
+    told to) and filters. Without this section the controller reads the true wrench.
     """
+
+    mount_offset: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
+        "the sensor's origin in the tool frame (e.g. [0, 0, -0.12]: 0.12 m above the tool point)",
+        "m",
+        default=[0.0, 0.0, 0.0],
+    )
+    mount_abc_deg: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
+        "the sensor's axes in the tool frame as KUKA's A, B, C, R = Rz(A) Ry(B) Rx(C)",
+        "deg",
+        default=[0.0, 0.0, 0.0],
+    )
 
     tool_mass: NonNegative = _key("mass of the tool below the sensor", "kg", default=0.0)
     tool_center_of_mass: Annotated[list[Finite], Field(min_length=3, max_length=3)] = _key(
-        "the tool's centre of mass in the tool (sensor) frame", "m", default=[0.0, 0.0, 0.0]
+        "the tool's centre of mass in the sensor frame", "m", default=[0.0, 0.0, 0.0]
     )
     bias: Annotated[list[Finite], Field(min_length=6, max_length=6)] = _key(
         "the sensor's offset (force; moment)", "N; N·m", default=[0.0] * 6
