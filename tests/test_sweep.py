@@ -186,3 +186,19 @@ def test_a_plot_of_an_unknown_metric_names_the_metrics(tmp_path, capsys):
     assert main(["sweep", str(study), "--out", str(tmp_path / "o"), "--workers", "1",
                  "--plot", "beauty"]) == 2  # fmt: skip
     assert "peak_force" in capsys.readouterr().err
+
+
+def test_a_study_of_a_polishing_job_has_the_strokes_metrics():
+    grid = {"object.friction": [0.1, 0.3], "path.length": [0.05],
+            "simulation.duration": [4.0]}  # fmt: skip
+    frame = sweep.run({"scenario": "polish-plane-ur5", "grid": grid},
+                      executor=cf.ThreadPoolExecutor(2))  # fmt: skip
+    assert list(frame["status"]) == ["ok", "ok"]
+    for column in sweep.PATH_METRICS:
+        assert column in frame.columns
+    assert (frame["force_rms_error"] <= 0.03 * 10.0).all()
+    assert (frame["stroke_contact_losses"] == 0).all()
+    # more friction drags the tool further off its path
+    assert frame["path_error_rms"].iloc[1] > frame["path_error_rms"].iloc[0]
+    plain = sweep.run(spec({"simulation.duration": [2.0]}), executor=cf.ThreadPoolExecutor(1))
+    assert "force_rms_error" not in plain.columns  # a press has no stroke

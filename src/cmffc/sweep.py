@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from cmffc.analysis import Summary
+from cmffc.analysis import PathSummary, Summary
 from cmffc.exceptions import CmffcError, ConfigError
 from cmffc.scenario.schema import Scenario, load, set_dotted, validate
 
@@ -61,6 +61,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "METRICS",
+    "PATH_METRICS",
     "Run",
     "SweepSpec",
     "dask_executor",
@@ -72,6 +73,13 @@ __all__ = [
 
 #: The metric columns, named as ``cmffc simulate`` prints them.
 METRICS = tuple(f.name for f in fields(Summary))
+#: The stroke's metrics (:func:`cmffc.analysis.summarise_path`), columns of a study whose
+#: scenario has a ``[path]``; the stroke's ``contact_losses`` and ``samples`` are named
+#: ``stroke_contact_losses`` and ``stroke_samples`` beside the press's metrics.
+PATH_METRICS = tuple(
+    f"stroke_{f.name}" if f.name in ("contact_losses", "samples") else f.name
+    for f in fields(PathSummary)
+)
 _PR_SET_PDEATHSIG = 1  # Linux prctl option
 RESULTS = "results.parquet"
 TRACES = "traces.parquet"
@@ -250,8 +258,14 @@ def _task(run: Run, folder: str, traces: bool) -> dict[str, Any]:
     if run.scenario is None:
         return {**row, "status": "error", "error": run.error}
     try:
-        result = build(validate(run.scenario), Path(folder)).run()
+        built = build(validate(run.scenario), Path(folder))
+        result = built.run()
         row.update(asdict(summarise(result)))
+        if built.scenario.path is not None:
+            from cmffc.analysis import summarise_path
+
+            path = asdict(summarise_path(result, built))
+            row.update(zip(PATH_METRICS, path.values(), strict=True))
     except CmffcError as e:
         return {**row, "status": "error", "error": _one_line(e)}
     except Exception as e:  # a bug: still a row, named as one, never the end of the study
@@ -297,7 +311,8 @@ def _frame(runs: list[Run], rows: Mapping[str, dict[str, Any]], keys: tuple[str,
         row = {k: v for k, v in rows[r.hash].items() if not k.startswith("_")}
         row["run"] = r.index
         ordered.append(row)
-    columns = ["run", "hash", *keys, *METRICS, "status", "error"]
+    stroke = [m for m in PATH_METRICS if any(m in rows[r.hash] for r in runs)]
+    columns = ["run", "hash", *keys, *METRICS, *stroke, "status", "error"]
     frame = pd.DataFrame(ordered, columns=columns)
     frame["contact_losses"] = frame["contact_losses"].astype("float64")
     return frame
