@@ -219,6 +219,33 @@ def test_a_target_stream_on_stdin_drives_the_tool_over_rsi(tmp_path):
     assert force[t >= 1.5].min() > 0.0
 
 
+def test_a_first_contact_over_rsi_estimates_the_object_for_tuning(tmp_path):
+    # the docs' way to tune a real robot: press once with the adaptive policy, read the
+    # estimate the client prints, put it in [controller.object_model]
+    text = (
+        paper.scenario_text("cmffc-critical")
+        .replace('damping_policy = "critical"', 'damping_policy = "adaptive"')
+        .replace("stiffness = 1000.0", "stiffness = 10000.0")
+        .replace("damping = 10.0", "damping = 100.0")
+    )
+    scenario = tmp_path / "estimate.toml"
+    scenario.write_text(text)
+    assert loads(text).object.stiffness == 1e4  # the replacement hit the object
+    emulator, code, out, _data = run_pair(tmp_path, str(scenario), CONFIG_PATH, 4, "absolute",
+                                          3.0)  # fmt: skip
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    line = next(x for x in out.splitlines() if "object estimate (adaptive)" in x)
+    km = float(line.split("Km ")[1].split(" ")[0])
+    bm = float(line.split("Bm ")[1].split(" ")[0])
+    # the joint velocity over RSI is a difference of readings (second order, no lag): at
+    # 4 ms the fit of the impact's samples reads Km within 2 % (10170), Bm within 3 %
+    assert km == pytest.approx(1e4, rel=0.05)
+    assert bm == pytest.approx(100.0, rel=0.1)
+    log = np.genfromtxt(tmp_path / "c" / "rsi-client.csv", delimiter=",", names=True)
+    assert np.isfinite(log["object_stiffness_estimate"]).any()
+
+
 def test_a_client_at_the_wrong_cycle_is_refused(tmp_path):
     _emulator, code, out, _data = run_pair(
         tmp_path, "cmffc-critical", CONFIG_PATH, 12, "absolute", 1.0, client_cycle_ms=4

@@ -173,11 +173,20 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
               f"{args.max_correction_deg:g} deg): the robot did not follow the controller "
               "there; raise --max-speed or --max-correction-mm/-deg if the motion is meant",
               flush=True)  # fmt: skip
+    k = min(report.cycles, report.t.size)
+    known = np.flatnonzero(np.isfinite(report.stiffness_estimate[:k]))
+    if known.size:  # an adaptive policy: what it found of the object, to tune with
+        km, bm = report.stiffness_estimate[known[-1]], report.damping_estimate[known[-1]]
+        print(
+            f"  object estimate (adaptive): Km {km:.4g} N/m, Bm {bm:.4g} N s/m; to tune "
+            f"with it: [controller.object_model] stiffness = {km:.4g}, damping = {bm:.4g}"
+        )
     if args.out:
-        k = min(report.cycles, report.t.size)
         _write(Path(args.out), "rsi-client.csv", {
             "t": report.t[:k], "contact_force": report.force[:k],
             "command_x": report.x_command[:k], "status": report.status[:k],
+            "object_stiffness_estimate": report.stiffness_estimate[:k],
+            "object_damping_estimate": report.damping_estimate[:k],
         })  # fmt: skip
     return 0 if report.heard else 1
 

@@ -96,6 +96,9 @@ class ClientReport:
     force: np.ndarray = field(default_factory=lambda: np.zeros(0))
     x_command: np.ndarray = field(default_factory=lambda: np.zeros(0))
     status: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U12"))
+    #: an adaptive policy's estimates of the object's Km [N/m] and Bm [N·s/m] (NaN: none)
+    stiffness_estimate: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    damping_estimate: np.ndarray = field(default_factory=lambda: np.zeros(0))
     targets_applied: int = 0
     targets_rejected: int = 0
     target_error: str = ""
@@ -153,9 +156,13 @@ class RsiCycle:
         cap = self.settings.capacity
         self.report = ClientReport(times=ResponseTimes(cap), t=np.full(cap, np.nan),
                                    force=np.full(cap, np.nan), x_command=np.full(cap, np.nan),
-                                   status=np.full(cap, "", dtype="<U12"))  # fmt: skip
+                                   status=np.full(cap, "", dtype="<U12"),
+                                   stiffness_estimate=np.full(cap, np.nan),
+                                   damping_estimate=np.full(cap, np.nan))  # fmt: skip
         self._started = False
         self._ipoc0, self._last_ipoc, self._q, self._t = 0, -1, self.q0.copy(), 0.0
+        self._q2: np.ndarray | None = None  # the joint angles one packet before self._q
+        self._t2_ok = False  # self._q2 came one cycle before self._q
         self._absolute = np.zeros(6)
         self._sent_x = float(self.start_pose[0, 3])
         self._packets, self._smallest_step = 0, math.inf
@@ -184,8 +191,7 @@ class RsiCycle:
             self._ipoc0 = packet.ipoc
         k = report.cycles
         t = (packet.ipoc - self._ipoc0) / 1000.0
-        qd = (q - self._q) / self.settings.cycle if t > self._t else np.zeros(self.n)
-        self._q, self._t = q, t
+        qd = self._velocity(q, t)
         wrench = self.force.read(
             packet, packet.pose() if "RIst" in packet.values else self.start_pose
         )
@@ -208,6 +214,9 @@ class RsiCycle:
                                    else float(np.linalg.norm(wrench[:3])))  # fmt: skip
             report.x_command[k] = self._sent_x
             report.status[k] = command.status if command is not None else "fault"
+            if command is not None:
+                report.stiffness_estimate[k] = command.object_stiffness_estimate
+                report.damping_estimate[k] = command.object_damping_estimate
         report.cycles = k + 1
         return self.writer.answer(correction, packet.ipoc)
 
@@ -217,6 +226,26 @@ class RsiCycle:
         if sup is None:
             return self.normal
         out: np.ndarray = sup.desired_wrench[:3] / sup.desired_force
+        return out
+
+    def _velocity(self, q: np.ndarray, t: float) -> np.ndarray:
+        """The joint velocity at packet time ``t`` [rad/s] from the last three readings.
+
+        The second-order backward difference (3 q_k − 4 q_k−1 + q_k−2)/(2Δt) is exact for a
+        motion of constant acceleration at t itself; the first-order one, (q_k − q_k−1)/Δt,
+        is the velocity half a cycle ago, and that lag biased the adaptive policy's fit of
+        the object (Km 1e4 read as 7.5e3 at 12 ms). The first difference serves until
+        three readings have come; a missed packet (a longer step) restarts it.
+        """
+        step = t - self._t
+        if not step > 0.0:
+            out = np.zeros(self.n)
+        elif self._q2 is not None and abs(step - self.settings.cycle) < 1e-9 and self._t2_ok:
+            out = (3.0 * q - 4.0 * self._q + self._q2) / (2.0 * step)
+        else:
+            out = (q - self._q) / step
+        self._t2_ok = step > 0.0 and abs(step - self.settings.cycle) < 1e-9
+        self._q2, self._q, self._t = self._q, q, t
         return out
 
     def _apply_targets(self, t: float) -> None:
@@ -265,7 +294,7 @@ class RsiCycle:
             )
         self._started = True
         self.report.heard = True
-        self._q, self._t = q, 0.0
+        self._q, self._t, self._q2, self._t2_ok = q, 0.0, None, False
         self.controller.reset(Sample(0.0, q, np.zeros(self.n), np.zeros(6)))
         self._absolute = np.zeros(6)
         self._sent_x = float(self.start_pose[0, 3])
