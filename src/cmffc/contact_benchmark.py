@@ -184,7 +184,9 @@ def _adaptive_checks(frame: Any) -> list[tuple[dict[str, Any], list[str]]]:
         if a is None or b is None:
             continue
         fd, failed = a["fd"], []
-        if a["error"]:
+        if a["error"] and all(r["error"] for r in rows.values()):
+            failed.append("refused before any run")  # the cell itself is infeasible
+        elif a["error"]:
             failed.append("error")
         else:
             if a["contact_losses"] > b["contact_losses"]:
@@ -193,7 +195,9 @@ def _adaptive_checks(frame: Any) -> list[tuple[dict[str, Any], list[str]]]:
                     a["settling_time"] <= 1.2 * b["settling_time"] + 1e-9):  # fmt: skip
                 failed.append("settles later than 1.2x")
             if a["peak_force"] > 1.1 * b["peak_force"] + 0.02 * fd:
-                failed.append("peak above 1.1x + 0.02 Fd")
+                never = "" if math.isfinite(b["settling_time"]) else ", which never settles"
+                failed.append(f"peak above 1.1x + 0.02 Fd ({a['peak_force']:.3g} N against "
+                              f"{b['peak_force']:.3g} N{never})")  # fmt: skip
             if abs(a["steady_state_error"]) > 0.02 * fd:
                 failed.append("steady-state error above 2 %")
             if a["physical_bound"] <= 2 * fd and (a["contact_losses"] or not (
@@ -211,10 +215,14 @@ def report(frame: Any) -> str:
     ]  # fmt: skip
     lines = ["# Contact benchmark", "", (__doc__ or "").split("\n\n", 1)[1].strip(), ""]
     checks = _adaptive_checks(frame)
-    passed = sum(1 for _, f in checks if not f)
-    lines += [f"**Adaptive (object unknown) meets every acceptance point in {passed} of "
-              f"{len(checks)} cells.**", ""]  # fmt: skip
-    for cell, failed in checks:
+    refused = [c for c, f in checks if f == ["refused before any run"]]
+    ran = [(c, f) for c, f in checks if f != ["refused before any run"]]
+    passed = sum(1 for _, f in ran if not f)
+    lines += [f"**Adaptive (object unknown) meets every acceptance point in {passed} of the "
+              f"{len(ran)} cells that run.** {len(refused)} cells are refused before any run "
+              "(every row fails its scenario's checks; the reason is in the cell's table).",
+              ""]  # fmt: skip
+    for cell, failed in ran:
         if failed:
             lines.append(f"- Km {cell['km']:g}, Fd {cell['fd']:g} N, {cell['dt'] * 1e3:g} ms, "
                          f"{cell['speed']} speed: {'; '.join(failed)}")  # fmt: skip
