@@ -480,3 +480,44 @@ def test_bad_rsi_options_are_one_line_and_status_2(bad):
                          timeout=60)  # fmt: skip
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_a_static_log_recorded_over_rsi_identifies_the_tool(tmp_path):
+    # the robot program turns the tool through 10 orientations, 5 cycles still at each;
+    # the force element is the raw sensor (tool weight, bias, noise): the recorder holds
+    # the robot (zero corrections) and logs the standstills, identify-tool reads the log
+    from cmffc.rsi.force import TagForce
+    from cmffc.rsi.record import Hold, StaticRecorder
+    from cmffc.sensor import SimulatedSensor, ToolLoad, identify_tool, write_static_log
+
+    built = _scenario("cmffc-critical", 0.012)
+    packets = RobotEmulator(built.robot, built.plane, built.servo, built.q0, CONFIG,
+                            ("127.0.0.1", 9),
+                            EmulatorSettings(0.012, "absolute", LIMITS, 1.0))  # fmt: skip
+    tool = ToolLoad(1.5, np.array([0.01, -0.02, 0.08]))
+    sensor = SimulatedSensor(tool, np.array([0.8, -0.3, 1.2, 0.02, -0.01, 0.03]), noise=0.05,
+                             torque_noise=0.005, seed=3)  # fmt: skip
+    recorder = StaticRecorder(TagForce(CONFIG, None, "raw"), built.robot)
+    start = built.robot.pose(built.q0)
+    settings = ClientSettings(0.012, "absolute", LIMITS, start_tolerance_deg=np.inf)
+    cycle = RsiCycle(Hold(start), built.robot, built.q0, CONFIG, settings, recorder)
+    rng = np.random.default_rng(1)
+    ipoc = 1000
+    for _ in range(10):
+        q = built.q0 + np.radians(rng.uniform(-40, 40, 6)) * [0.3, 0.3, 0.3, 1, 1, 1]
+        for _still in range(5):
+            pose = built.robot.pose(q)
+            reading = sensor.read(np.zeros(6), pose[:3, :3])
+            answer = cycle(packets._packet(ipoc, q, pose, reading, q, 0))
+            assert answer is not None
+            _, correction = parse_sensor_packet(answer, CONFIG)
+            assert np.allclose(correction, 0.0)  # the robot goes where its program says
+            ipoc += 12
+    assert recorder.count == 10 * 4  # the first cycle at each pose is a move, not still
+    log = tmp_path / "static.csv"
+    write_static_log(log, *recorder.log())
+    from cmffc.sensor import read_static_log
+
+    fit = identify_tool(*read_static_log(log))
+    assert fit.tool.mass == pytest.approx(1.5, rel=0.02)
+    assert np.linalg.norm(fit.tool.center_of_mass - tool.center_of_mass) <= 0.002

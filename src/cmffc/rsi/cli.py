@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -130,7 +131,17 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
     listen = parse_address(args.listen or f"{config.ip}:{config.port}", "--listen")
     built = _scenario(args.scenario, cycle)
     force: ForceSource
-    if args.compensate:
+    controller = built.controller
+    recorder = None
+    if args.record_static:
+        from cmffc.rsi.record import Hold, StaticRecorder
+
+        if args.targets or args.compensate or args.force_source != "tag":
+            raise ConfigError("--record-static reads the raw force tag and holds the robot; "
+                              "drop --targets, --compensate and --force-source")  # fmt: skip
+        recorder = StaticRecorder(TagForce(config, args.force_tag, "raw"), built.robot)
+        force, controller = recorder, Hold(built.robot.pose(built.q0))
+    elif args.compensate:
         force = _compensated(args, config, built, cycle)
     elif args.force_source == "tag":
         spec = built.scenario.sensor
@@ -149,8 +160,9 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
         raise ConfigError(f"--force-source {args.force_source!r}; use 'tag', 'udp:HOST:PORT' or "
                           "'netft:HOST[:PORT]'")  # fmt: skip
     settings = ClientSettings(cycle, args.mode, _limits(args, cycle), wait_first=args.wait,
-                              stop_after=args.stop_after, lockstep=args.lockstep)  # fmt: skip
-    logic = RsiCycle(built.controller, built.robot, built.q0, config, settings, force,
+                              stop_after=args.stop_after, lockstep=args.lockstep,
+                              start_tolerance_deg=math.inf if recorder else 0.5)  # fmt: skip
+    logic = RsiCycle(controller, built.robot, built.q0, config, settings, force,
                      built.plane.normal, _targets(args.targets))  # fmt: skip
     client = RsiClient(logic, listen, on_ready=lambda: print(
         f"cmffc rsi: listening on {listen[0]}:{listen[1]}, {args.cycle:g} ms, {args.mode} "
@@ -173,6 +185,12 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
               f"{args.max_correction_deg:g} deg): the robot did not follow the controller "
               "there; raise --max-speed or --max-correction-mm/-deg if the motion is meant",
               flush=True)  # fmt: skip
+    if recorder is not None:
+        from cmffc.sensor import write_static_log
+
+        write_static_log(args.record_static, *recorder.log())
+        print(f"  recorded {recorder.count} readings at standstill into {args.record_static}; "
+              f"next: cmffc identify-tool {args.record_static}")  # fmt: skip
     k = min(report.cycles, report.t.size)
     known = np.flatnonzero(np.isfinite(report.stiffness_estimate[:k]))
     if known.size:  # an adaptive policy: what it found of the object, to tune with
@@ -273,6 +291,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                      help="a stream of runtime targets, one JSON object per line: 'stdin' or "
                           "'udp:HOST:PORT' (keys t, pose | position [+ rotation], force | "
                           "wrench; see cmffc.rsi.targets)")  # fmt: skip
+    rsi.add_argument("--record-static", metavar="LOG.csv",
+                     help="hold the robot (no correction) while its program moves it through "
+                          "a few orientations, and log the raw force tag at each standstill "
+                          "for cmffc identify-tool (A, B, C from RIst or the model)")  # fmt: skip
     rsi.add_argument("--force-tag", help="SEND element with the force (default: found)")
     rsi.add_argument(
         "--force-frame",
