@@ -521,3 +521,16 @@ def test_a_static_log_recorded_over_rsi_identifies_the_tool(tmp_path):
     fit = identify_tool(*read_static_log(log))
     assert fit.tool.mass == pytest.approx(1.5, rel=0.02)
     assert np.linalg.norm(fit.tool.center_of_mass - tool.center_of_mass) <= 0.002
+
+
+def test_record_static_holds_the_robot_and_writes_the_log(tmp_path):
+    log = tmp_path / "static.csv"
+    emulator, code, out, data = run_pair(tmp_path, "cmffc-critical", CONFIG_PATH, 12,
+                                         "absolute", 1.0,
+                                         client_extra=("--record-static", str(log)))  # fmt: skip
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    assert f"next: cmffc identify-tool {log}" in out
+    rows = np.genfromtxt(log, delimiter=",", names=True)
+    assert rows.size == data.size - 1  # every cycle but the first is a standstill
+    assert np.ptp(data["actual_x"]) < 1e-9  # held: the emulated robot never moved
