@@ -50,9 +50,23 @@ class _ContactLaw:
 
     friction: float
     slip_speed: float
+    stiffness: float
+    damping: float
+
+    def penetration(self, position: np.ndarray) -> float:
+        raise NotImplementedError  # pragma: no cover
 
     def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
-        raise NotImplementedError  # pragma: no cover
+        """Magnitude of the contact force along the local normal [N] (≥ 0).
+
+        Eq. (12) with the local depth and normal; :class:`Plane` has its own, faster one.
+        """
+        depth = self.penetration(position)
+        if depth <= 0.0:
+            return 0.0
+        n = self.surface_normal(position)
+        force = self.stiffness * depth - self.damping * float(n @ velocity)
+        return force if force > 0.0 else 0.0
 
     def surface_normal(self, position: np.ndarray) -> np.ndarray:
         raise NotImplementedError  # pragma: no cover
@@ -307,15 +321,6 @@ class Sphere(_ContactLaw):
         """Depth δ [m] of the tool point below the surface (negative when outside)."""
         return self.radius - float(np.linalg.norm(position - self.center))
 
-    def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
-        """Magnitude of the contact force along the local normal [N] (≥ 0)."""
-        depth = self.penetration(position)
-        if depth <= 0.0:
-            return 0.0
-        n = self.surface_normal(position)
-        force = self.stiffness * depth - self.damping * float(n @ velocity)
-        return force if force > 0.0 else 0.0
-
     def balanced_position(self, reference: np.ndarray, force: float) -> np.ndarray:
         """Where the tool point rests while pressing with ``force`` [N].
 
@@ -509,6 +514,12 @@ class HeightField(_ContactLaw):
         return bool(self.grid_u[0] <= u <= self.grid_u[-1]
                     and self.grid_v[0] <= v <= self.grid_v[-1])  # fmt: skip
 
+    def _on_grid(self, position: np.ndarray) -> tuple[float, float]:
+        """The field coordinates (u, v) [m] over ``position``, clamped to the grid."""
+        u, v, _ = self.coordinates(position).tolist()
+        return (min(max(u, float(self.grid_u[0])), float(self.grid_u[-1])),
+                min(max(v, float(self.grid_v[0])), float(self.grid_v[-1])))  # fmt: skip
+
     def coordinates(self, position: np.ndarray) -> np.ndarray:
         """The field coordinates (u, v, w) [m] of a base-frame point."""
         out: np.ndarray = self._frame @ (np.asarray(position, dtype=float) - self.origin)
@@ -548,19 +559,8 @@ class HeightField(_ContactLaw):
 
     def surface_normal(self, position: np.ndarray) -> np.ndarray:
         """The outward normal at the surface point over ``position`` (clamped to the grid)."""
-        u, v, _ = self.coordinates(position).tolist()
-        u = min(max(u, float(self.grid_u[0])), float(self.grid_u[-1]))
-        v = min(max(v, float(self.grid_v[0])), float(self.grid_v[-1]))
+        u, v = self._on_grid(position)
         return self._surface(u, v)[1]
-
-    def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
-        """Magnitude of the contact force along the local normal [N] (≥ 0)."""
-        depth = self.penetration(position)
-        if depth <= 0.0:
-            return 0.0
-        n = self.surface_normal(position)
-        force = self.stiffness * depth - self.damping * float(n @ velocity)
-        return force if force > 0.0 else 0.0
 
     def curvatures(self, position: np.ndarray) -> tuple[float, float]:
         r"""The principal curvatures [1/m] over ``position`` (clamped to the grid).
@@ -570,9 +570,7 @@ class HeightField(_ContactLaw):
         \end{pmatrix}`, :math:`I\!I = \nabla^2 h / \sqrt{1 + |\nabla h|^2}` (the sign
         makes a dome positive).
         """
-        u, v, _ = self.coordinates(position).tolist()
-        u = min(max(u, float(self.grid_u[0])), float(self.grid_u[-1]))
-        v = min(max(v, float(self.grid_v[0])), float(self.grid_v[-1]))
+        u, v = self._on_grid(position)
         s = self._spline
         _, hu, hv = self._local_slope(u, v)
         huu, hvv = float(s.ev(u, v, dx=2)), float(s.ev(u, v, dy=2))

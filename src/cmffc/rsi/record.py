@@ -15,9 +15,10 @@ import math
 import numpy as np
 
 from cmffc.control.types import Command, Diagnostics, Output, Sample
+from cmffc.exceptions import ConfigError
 from cmffc.robot import Robot
 from cmffc.rsi.force import ForceSource
-from cmffc.rsi.protocol import RobotPacket, rotation_to_abc
+from cmffc.rsi.protocol import RobotPacket, abc_to_rotation, rotation_to_abc
 from cmffc.spatial import CartesianReference
 
 __all__ = ["Hold", "StaticRecorder"]
@@ -67,7 +68,7 @@ class StaticRecorder:
     def __init__(self, raw: ForceSource, robot: Robot, still: float = 1e-5,
                  capacity: int = 100_000) -> None:  # fmt: skip
         if not (math.isfinite(still) and still > 0):
-            raise ValueError(f"still = {still!r} rad; it must be > 0")
+            raise ConfigError(f"still = {still!r} rad; it must be finite and > 0")
         self.raw, self.robot, self.still = raw, robot, still
         self.rows = np.full((capacity, 9), np.nan)
         self.count = 0
@@ -76,10 +77,8 @@ class StaticRecorder:
     def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
         """Log a standstill's orientation and reading; the client reads no contact."""
         q = packet.axes("AIPos")
-        still = (
-            self._previous is not None and float(np.max(np.abs(q - self._previous))) <= self.still
-        )
-        self._previous = q
+        previous, self._previous = self._previous, q
+        still = previous is not None and float(np.max(np.abs(q - previous))) <= self.still
         reading = self.raw.read(packet, pose)
         if still and reading is not None and self.count < len(self.rows):
             actual = packet.pose() if "RIst" in packet.values else self.robot.pose(q)
@@ -90,7 +89,5 @@ class StaticRecorder:
 
     def log(self) -> tuple[np.ndarray, np.ndarray]:
         """The rows so far: orientations (N, 3, 3) and readings (N, 6)."""
-        from cmffc.rsi.protocol import abc_to_rotation
-
         rows = self.rows[: self.count]
         return np.array([abc_to_rotation(*r[:3]) for r in rows]).reshape(-1, 3, 3), rows[:, 3:]
