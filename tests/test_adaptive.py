@@ -133,6 +133,29 @@ def test_the_first_contact_sample_bounds_the_stiffness_and_its_design_applies_at
     assert policy.impact_stiffness == policy.prior_stiffness  # never above the stiffest
 
 
+def test_a_sudden_rise_of_the_force_in_contact_raises_the_stiffness_bound():
+    from cmffc.control.adaptive import IMPACT_RISE
+
+    policy, spec = _policy()
+    n, dt, v = policy.normal, spec.simulation.dt, 0.02
+
+    def wrench(f: float) -> np.ndarray:
+        return f * np.concatenate((n, np.zeros(3)))
+
+    policy.observe(np.zeros(3), -v * n, wrench(0.5))  # the first contact: a soft coating
+    first = policy.impact_stiffness
+    assert first == pytest.approx(0.5 / (v * dt), rel=1e-12)
+    fd = policy.desired_force
+    policy.observe(-1e-4 * n, -v * n, wrench(0.5 + 0.9 * IMPACT_RISE * fd))  # gradual
+    assert policy.impact_stiffness == first
+    policy.observe(-2e-4 * n, -v * n, wrench(0.5 + 4.0 * fd))  # the metal below
+    rise = 4.0 * fd - 0.9 * IMPACT_RISE * fd
+    assert policy.impact_stiffness == pytest.approx(min(rise / (v * dt), policy.prior_stiffness))
+    assert policy.impact_stiffness > first
+    policy.observe(-2e-4 * n, 0.0 * n, wrench(0.5))  # falling force: the bound only rises
+    assert policy.impact_stiffness > first
+
+
 def test_out_of_contact_the_force_mode_seeks_the_object_at_the_safe_speed():
     policy, spec = _policy()
     base = np.full(6, 20.0)
@@ -171,3 +194,24 @@ def test_adaptive_tracks_a_soft_coating_onto_the_metal_below_without_losing_cont
     assert abs(s.steady_state_error) <= 0.02 * 5.0
     # the fit restarted on the metal and found it
     assert r.object_stiffness_estimate[-1] == pytest.approx(1e5, rel=0.1)
+
+
+def test_a_touch_below_the_contact_threshold_does_not_throw_the_tool_back():
+    # Km 1e4 N/m at 4 ms: the first touch reads 2.4 N, below the threshold 5 % of 50 N. The
+    # approach holds the prior's Bd, so the compliance model does not drive the tool back
+    # (with the paper's Bd = 20 N s/m it went back at 0.12 m/s and bounced off the object)
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "adaptive", "object.stiffness": 1e4,
+        "object.damping": 100.0, "controller.desired_force": 50.0,
+        "controller.contact_threshold": 2.5, "simulation.dt": 0.004,
+        "simulation.servo_substeps": 4, "simulation.duration": 2.6,
+        "safety.force_limit": 500.0, "safety.max_force_reading": 1100.0})  # fmt: skip
+    built = build(spec)
+    r = built.run()
+    approach = np.asarray(r.mode) == "approach"
+    assert 0.0 < r.contact_force[approach].max() < 2.5  # a touch the approach does not see
+    prior = adaptive_policy(built.scenario, built.robot, built.approach).prior_damping
+    np.testing.assert_allclose(r.damping[approach, 0], prior, rtol=1e-12)
+    s = r.summary()
+    assert s.contact_losses == 0
+    assert abs(s.steady_state_error) <= 0.02 * 50.0

@@ -15,11 +15,19 @@ metal below): the covariance is reset and the fit starts again.
   model integrates the force error (:math:`B_d\dot X = K_f(F - F_d)`): the force converges
   to Fd whatever the object's and the servo's stiffness, and the desired position only
   comes to rest where the approach stopped (the supervisor's ``target = "rest"``).
+* **In the approach**, the force axis has the prior's Bd (the stiffest object's design),
+  not the scenario's: a touch below the contact threshold must not throw the tool back.
+  With the paper's Bd = 20 N·s/m a first touch of 2.4 N (below 5 % of Fd = 50 N) drove
+  the compliance model back at 0.12 m/s, and the tool bounced off before the approach
+  saw the contact.
 * **Contact stops the approach at once**: the supervisor goes from approach to force
   mode at the first sample above the contact threshold (no compliance phase).
 * **In contact**, Bd is the fastest design of :func:`cmffc.tuning.responsive` at the
-  largest converged stiffness estimate so far (a prior's design until then, and again
-  after the object changed). Bd rises at
+  largest converged stiffness estimate so far. Until then (and again after the object
+  changed) it is the design at the impact bound: the tool met the surface within the
+  last sample, so it is at most v·Δt deep and Km ≳ f/(v·Δt); a later rise of the force
+  by more than :data:`IMPACT_RISE` Fd in one sample (a stiffer material met below a soft
+  one) raises the bound to Δf/(v·Δt). The bound is capped at the prior. Bd rises at
   once and falls by at most :data:`DAMPING_FALL` per sample, so a new estimate never
   makes the command jump.
 * **Out of contact in force mode** (after a bounce: :data:`LOSS_SAMPLES` samples without
@@ -43,7 +51,10 @@ import numpy as np
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["CHANGE_ERROR", "DAMPING_FALL", "LOSS_SAMPLES", "AdaptiveDamping", "ObjectEstimator"]
+__all__ = [
+    "CHANGE_ERROR", "DAMPING_FALL", "IMPACT_RISE", "LOSS_SAMPLES", "AdaptiveDamping",
+    "ObjectEstimator",
+]  # fmt: skip
 
 #: Largest fall of the force axis's Bd in one sample in contact (×0.5): a sudden fall
 #: would make the command jump (the model's rate is Kf·(F − Fd)/Bd), and the guard cut it.
@@ -52,6 +63,9 @@ DAMPING_FALL = 0.5
 #: a tool chattering on a hard surface reads zero at single samples between contacts, and
 #: seeking the surface at each of them would sustain the chatter.
 LOSS_SAMPLES = 3
+#: A rise of the contact force within one sample by more than this many Fd is an impact
+#: (the surface, or a stiffer material below it): its Δf/(v·Δt) bounds the stiffness.
+IMPACT_RISE = 0.5
 #: A converged fit whose prediction misses the measured force by more than this fraction
 #: of it means that the object changed.
 CHANGE_ERROR = 0.25
@@ -216,6 +230,7 @@ class AdaptiveDamping:
     #: the stiffness the first contact sample implies [N/m] (NaN before it)
     impact_stiffness: float = math.nan
     _free: int = 0
+    _last_force: float = 0.0
 
     def reset(self) -> None:
         """Forget the object."""
@@ -227,21 +242,28 @@ class AdaptiveDamping:
         self.changes = 0
         self.impact_stiffness = math.nan
         self._free = 0
+        self._last_force = 0.0
 
     def observe(self, position: np.ndarray, velocity: np.ndarray, wrench: np.ndarray) -> None:
         """Feed one sample: tool position [m], velocity [m/s], measured wrench [N; N·m]."""
         n = self.normal
         force = float(wrench[:3] @ n)  # the object pushes along its outward normal
+        rise, self._last_force = force - self._last_force, force
         if force > self.estimator.force_threshold:
-            if not self.in_contact and math.isnan(self.impact_stiffness):
-                # the first contact: the tool met the surface within the last sample, so it
-                # is at most v·Δt deep: Km ≳ f / (v·Δt) (the object's damping adds, which
-                # errs on the stiff side)
-                speed = -float(velocity @ n)
-                if speed > 0.0 and math.isfinite(self.sample_time):
-                    self.impact_stiffness = min(force / (speed * self.sample_time),
-                                                self.prior_stiffness)  # fmt: skip
+            speed = -float(velocity @ n)
+            first = not self.in_contact and math.isnan(self.impact_stiffness)
+            if (first or rise > IMPACT_RISE * self.desired_force) and speed > 0.0 and \
+                    math.isfinite(self.sample_time):  # fmt: skip
+                # the tool met the surface (or a stiffer material below it) within the last
+                # sample, so it is at most v·Δt into it: Km ≳ Δf / (v·Δt) (the object's
+                # damping adds, which errs on the stiff side)
+                step = force if first else rise  # the first: all of it is new
+                bound = min(step / (speed * self.sample_time), self.prior_stiffness)
+                if first:
+                    self.impact_stiffness = bound
                     self.last_damping = math.nan  # its design applies at once
+                elif not bound <= self.impact_stiffness:  # NaN-safe: only ever stiffer
+                    self.impact_stiffness = bound
             self.in_contact, self._free = True, 0
         else:  # contact is lost only after LOSS_SAMPLES samples without force in a row
             self._free += 1

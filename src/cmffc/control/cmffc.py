@@ -152,8 +152,9 @@ class _CmffcBase:
             else:
                 policy.in_contact = float(sample.wrench[:3] @ policy.normal) > \
                     policy.estimator.force_threshold  # fmt: skip
-        if policy is None or phase.mode == APPROACH:
-            return self.damping
+        adaptive = isinstance(policy, AdaptiveDamping)
+        if policy is None or (phase.mode == APPROACH and not adaptive):
+            return self.damping  # the adaptive policy holds its prior's Bd in the approach
         r = self.supervisor.task_rotation
         if isinstance(policy, AdaptiveDamping):
             mx = self.damping  # not used: the design already holds the arm's mass
