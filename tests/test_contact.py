@@ -144,20 +144,51 @@ def test_the_object_model_is_what_the_controller_believes():
     assert wrong.damping[-1, 0] > 2 * right.damping[-1, 0]  # Eq. (18) with a 10x stiffer Km
 
 
-def test_the_contact_benchmark_writes_its_table_report_and_figures(tmp_path):
+def test_the_contact_benchmark_writes_its_table_report_and_figures(tmp_path, capsys):
+    import pandas as pd
+
     from cmffc import contact_benchmark
 
-    frame = contact_benchmark.run(tmp_path, quick=True, workers=2)
+    assert main(["benchmark", "contact", "--out", str(tmp_path), "--quick",
+                 "--workers", "2"]) == 0  # fmt: skip
+    assert "meets every acceptance point in" in capsys.readouterr().out  # the verdict
+    frame = pd.read_parquet(tmp_path / "contact.parquet")
     assert set(frame["row"]) == set(contact_benchmark.ROWS)
     assert len(frame) == 2 * len(contact_benchmark.ROWS)
-    for name in ("contact.parquet", "CONTACT.md", "contact_peak.png", "contact_settling.png"):
+    for name in ("CONTACT.md", "contact_peak.png", "contact_settling.png"):
         assert (tmp_path / name).exists()
+    search = pd.read_parquet(tmp_path / "contact_search.parquet")  # nothing of it is lost
+    assert len(search) == 2 * len(contact_benchmark.BD_GRID)
     soft = frame[(frame["km"] == 1e3) & (frame["row"] == "tuned")].iloc[0]
     assert soft["contact_losses"] == 0
     assert soft["overshoot_percent"] <= 2.0
     best = frame[(frame["km"] == 1e3) & (frame["row"] == "best-constant")].iloc[0]
     assert best["best_damping"] in contact_benchmark.BD_GRID
     assert "acceptance point" in (tmp_path / "CONTACT.md").read_text()
+
+
+def test_the_search_prefers_a_damping_that_reaches_the_force_and_fd_is_no_overshoot():
+    import pandas as pd
+
+    from cmffc import contact_benchmark as cb
+
+    def row(name, peak, losses, settling, error=0.0):
+        return {"km": 1e4, "fd": 50.0, "dt": 0.01, "speed": "paper", "row": name,
+                "error": "", "peak_force": peak, "contact_losses": losses,
+                "settling_time": settling, "steady_state_error": error,
+                "physical_bound": 3.3, "constant_damping": 1.0}  # fmt: skip
+
+    gentle = row("constant Bd 232", 24.6, 0, math.nan, -27.0)  # never reaches 50 N
+    working = row("constant Bd 2321", 49.1, 1, 2.57)
+    assert cb._best([gentle, working])["peak_force"] == 49.1
+    best = cb._best([gentle])  # no Bd settles: it still wins
+    assert best["peak_force"] == 24.6
+    adaptive = row("adaptive", 50.0, 0, 0.23)
+    ((_, failed),) = cb._adaptive_checks(pd.DataFrame([adaptive, best]))
+    assert failed == []  # reaching Fd (50 N) is not a peak above the search's 24.6 N
+    over = row("adaptive", 57.0, 0, 0.23)  # 1.14 Fd: above 1.1 Fd + 0.02 Fd
+    ((_, failed),) = cb._adaptive_checks(pd.DataFrame([over, best]))
+    assert any(f.startswith("peak above") for f in failed)
 
 
 def test_the_admittance_baseline_regulates_the_force_on_a_soft_object():

@@ -1,7 +1,8 @@
 """The contact benchmark: every damping policy on objects from 1e2 to 1e6 N/m.
 
 ``cmffc benchmark contact --out DIR [--quick] [--workers N]`` writes ``contact.parquet``
-(one row per cell and policy), ``CONTACT.md`` and figures. A cell is the paper's press with
+(one row per cell and policy), ``contact_search.parquet`` (every constant Bd of the
+search, per cell), ``CONTACT.md`` and figures. A cell is the paper's press with
 Km ∈ {1e2 … 1e6} N/m (Bm = Km/100 s), Fd ∈ {1, 10, 50} N and Δt ∈ {10, 4} ms (servo at
 1 kHz), approached at the paper's 18.4 mm/s and, without ``--quick``, at the tuner's
 speed. In each cell the rows are:
@@ -12,12 +13,17 @@ speed. In each cell the rows are:
 * ``tuned`` — :mod:`cmffc.tuning`'s design from the true object;
 * ``adaptive`` — the online estimate (object unknown);
 * ``best-constant`` — the best constant Bd of an exhaustive search over 13 log-spaced
-  values from 5 to 5e4 N·s/m, knowing the object: fewest contact losses, then settled,
-  then the shortest settling, then the smallest peak (the hand-tuning of today);
+  values from 5 to 5e4 N·s/m, knowing the object (the hand-tuning of today): one that
+  reaches and holds Fd (settles, ±2 %) first, then the fewest contact losses, the
+  shortest settling, the smallest peak. A Bd that never reaches Fd does not do the job,
+  however gently it presses; it wins only where no Bd settles. Every run of the search
+  is in ``contact_search.parquet``;
 * ``admittance`` — :class:`cmffc.control.admittance.Admittance` (M = 5 kg, D = 200 N·s/m).
 
 The guard's force limit is 10 × Fd, and its plausible-reading range 20 × Fd + 100 N. The
-run lasts 3 s past contact.
+run lasts 3 s past contact. The adaptive row's peak is held to 1.1 × the search's peak
++ 0.02 Fd, and to no less than 1.12 Fd: reaching Fd is not an overshoot, so a search's
+best that never reaches Fd does not set a peak below it.
 """
 
 from __future__ import annotations
@@ -142,7 +148,7 @@ def _best(rows: list[dict[str, Any]]) -> dict[str, Any]:
         if r["error"]:
             return (math.inf,) * 4
         settling = r["settling_time"]
-        return (r["contact_losses"], 0.0 if math.isfinite(settling) else 1.0,
+        return (0.0 if math.isfinite(settling) else 1.0, r["contact_losses"],
                 settling if math.isfinite(settling) else 0.0, r["peak_force"])  # fmt: skip
 
     winner = min(rows, key=key)
@@ -163,12 +169,14 @@ def run(out: Path, quick: bool = False, workers: int | None = None) -> Any:
                 for row, changes in _tasks(cell, speed)]  # fmt: skip
         results = list(pool.map(_one, jobs, chunksize=4))
     rows: list[dict[str, Any]] = []
+    search = [r for r in results if r["row"].startswith("constant Bd")]
     for i in range(len(grid)):
         mine = [r for r in results if all(r[k] == grid[i][k] for k in grid[i])]
         rows += [r for r in mine if not r["row"].startswith("constant Bd")]
         rows.append(_best([r for r in mine if r["row"].startswith("constant Bd")]))
     frame = pd.DataFrame(rows)
     frame.to_parquet(out / "contact.parquet", index=False)
+    pd.DataFrame(search).to_parquet(out / "contact_search.parquet", index=False)
     (out / "CONTACT.md").write_text(report(frame))
     _figures(frame, out)
     return frame
@@ -194,7 +202,7 @@ def _adaptive_checks(frame: Any) -> list[tuple[dict[str, Any], list[str]]]:
             if math.isfinite(b["settling_time"]) and not (
                     a["settling_time"] <= 1.2 * b["settling_time"] + 1e-9):  # fmt: skip
                 failed.append("settles later than 1.2x")
-            if a["peak_force"] > 1.1 * b["peak_force"] + 0.02 * fd:
+            if a["peak_force"] > 1.1 * max(b["peak_force"], fd) + 0.02 * fd:
                 never = "" if math.isfinite(b["settling_time"]) else ", which never settles"
                 failed.append(f"peak above 1.1x + 0.02 Fd ({a['peak_force']:.3g} N against "
                               f"{b['peak_force']:.3g} N{never})")  # fmt: skip
