@@ -292,8 +292,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     _check_out(out, args.force)
     frame = contact_benchmark.run(out, quick=args.quick, workers=args.workers)
     print(f"{len(frame)} rows; wrote {out / 'contact.parquet'}, {out / 'CONTACT.md'} and figures")
-    text = contact_benchmark.report(frame)  # the verdict and the cells that fail it
-    print(text[text.index("**Adaptive") :].split("\n## ", 1)[0].strip())
+    print(contact_benchmark.verdict(frame))
     return 0
 
 

@@ -44,7 +44,7 @@ from cmffc.scenario import build
 from cmffc.simulate import simulate
 from cmffc.trajectory import Approach414
 
-__all__ = ["BD_GRID", "ROWS", "cells", "run"]
+__all__ = ["BD_GRID", "ROWS", "cells", "report", "run", "verdict"]
 
 ROWS = ("constant", "eq18", "eq18-wrong", "tuned", "adaptive", "best-constant", "admittance")
 BD_GRID = tuple(float(v) for v in np.geomspace(5.0, 5e4, 13))
@@ -215,25 +215,31 @@ def _adaptive_checks(frame: Any) -> list[tuple[dict[str, Any], list[str]]]:
     return checks
 
 
+def verdict(frame: Any) -> str:
+    """The adaptive row against the exhaustive search: the count, and the cells that fail."""
+    checks = _adaptive_checks(frame)
+    refused = [c for c, f in checks if f == ["refused before any run"]]
+    ran = [(c, f) for c, f in checks if f != ["refused before any run"]]
+    passed = sum(1 for _, f in ran if not f)
+    lines = [f"**Adaptive (object unknown) meets every acceptance point in {passed} of the "
+             f"{len(ran)} cells that run.** {len(refused)} cells are refused before any run "
+             "(every row fails its scenario's checks; the reason is in the cell's table).",
+             ""]  # fmt: skip
+    for cell, failed in ran:
+        if failed:
+            lines.append(f"- Km {cell['km']:g}, Fd {cell['fd']:g} N, {cell['dt'] * 1e3:g} ms, "
+                         f"{cell['speed']} speed: {'; '.join(failed)}")  # fmt: skip
+    return "\n".join(lines).strip()
+
+
 def report(frame: Any) -> str:
     """CONTACT.md: the tables per cell and the adaptive row against the exhaustive search."""
     cols = [
         "row", "peak_force", "overshoot_percent", "contact_losses", "settling_time",
         "steady_state_error", "force_rms_after_settling", "peak_command_acceleration",
     ]  # fmt: skip
-    lines = ["# Contact benchmark", "", (__doc__ or "").split("\n\n", 1)[1].strip(), ""]
-    checks = _adaptive_checks(frame)
-    refused = [c for c, f in checks if f == ["refused before any run"]]
-    ran = [(c, f) for c, f in checks if f != ["refused before any run"]]
-    passed = sum(1 for _, f in ran if not f)
-    lines += [f"**Adaptive (object unknown) meets every acceptance point in {passed} of the "
-              f"{len(ran)} cells that run.** {len(refused)} cells are refused before any run "
-              "(every row fails its scenario's checks; the reason is in the cell's table).",
-              ""]  # fmt: skip
-    for cell, failed in ran:
-        if failed:
-            lines.append(f"- Km {cell['km']:g}, Fd {cell['fd']:g} N, {cell['dt'] * 1e3:g} ms, "
-                         f"{cell['speed']} speed: {'; '.join(failed)}")  # fmt: skip
+    lines = ["# Contact benchmark", "", (__doc__ or "").split("\n\n", 1)[1].strip(), "",
+             verdict(frame)]  # fmt: skip
     for key, group in frame.groupby(["km", "fd", "dt", "speed"], sort=False):
         km, fd, dt, speed = key
         first = group.iloc[0]
