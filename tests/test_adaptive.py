@@ -215,3 +215,43 @@ def test_a_touch_below_the_contact_threshold_does_not_throw_the_tool_back():
     s = r.summary()
     assert s.contact_losses == 0
     assert abs(s.steady_state_error) <= 0.02 * 50.0
+
+
+def test_the_stop_is_short_after_a_first_contact_softer_than_the_servo():
+    from cmffc.control.adaptive import STOP_STIFFNESS_RATIO
+
+    policy, spec = _policy()
+    dt, v = spec.simulation.dt, 0.0184
+    from cmffc.stability import effective_mass
+
+    built = build(spec)
+    state = built.robot.state(built.q0, np.zeros(built.robot.n))
+    mass = effective_mass(state.jacobian, state.inertia, -built.approach.direction)
+    ks = policy.servo_stiffness
+    assert ks == pytest.approx(mass * spec.servo.bandwidth**2, rel=1e-12)  # M ω²
+    soft = 0.9 * STOP_STIFFNESS_RATIO * ks * v * dt  # the force whose f/(v dt) is below
+    assert policy.stop_time(soft, v) == pytest.approx(min(2.0 * dt, policy.long_stop))
+    assert policy.stop_time(soft / 0.9 * 1.1, v) == policy.long_stop  # stiffer: the long one
+    assert policy.stop_time(soft, 0.0) == policy.long_stop  # no speed: no bound, no guess
+    policy.short_stop = 0.005
+    assert policy.stop_time(soft, v) == 0.005
+
+
+@pytest.mark.parametrize(("km", "short"), [(1e4, True), (1e6, False)])
+def test_the_adaptive_stop_time_follows_the_first_contact(km, short):
+    # At 4 ms a 20-ms stop goes on v T / 2 = 0.18 mm after the contact is seen: on a part
+    # softer than the servo that overtravel makes the first peak. On Km = 1e4 N/m the stop
+    # is 2 dt, and the peak is lower than with the 20-ms stop; on Km = 1e6 it stays 20 ms.
+    changes = {"controller.damping_policy": "adaptive", "object.stiffness": km,
+               "object.damping": km / 100.0, "simulation.dt": 0.004,
+               "simulation.servo_substeps": 4, "simulation.duration": 2.0,
+               "safety.force_limit": 10.0, "safety.max_force_reading": 120.0}  # fmt: skip
+    spec = paper.scenario("cmffc-critical").replace(changes)
+    built = build(spec)
+    r = built.run()
+    stop = built.controller.supervisor.transition_time  # type: ignore[attr-defined]
+    assert stop == pytest.approx(0.008 if short else 0.02)
+    if short:
+        long = build(spec.replace({"controller.switch_time": 0.02})).run().summary()
+        assert r.summary().peak_force < 0.95 * long.peak_force
+        assert r.summary().contact_losses == 0

@@ -142,6 +142,29 @@ def test_the_rest_target_stops_smoothly_and_never_uses_the_object():
     assert abs(v[contact] - before.velocity[0]) <= 0.05 * before.velocity[0]
 
 
+def test_the_rest_stop_takes_the_time_its_rule_gives_from_the_first_contact():
+    seen = []
+
+    def rule(force, speed):
+        seen.append((force, speed))
+        return 0.008
+
+    sup = _rest_supervisor(1e4)
+    sup.stop_time = rule
+    start = sup.approach(0.6)
+    sup.update(0.6, np.array([-0.5, 0, 0, 0, 0, 0]))
+    assert sup.transition_time == 0.008
+    assert seen == [(0.5, pytest.approx(start.velocity[0], rel=1e-12))]  # force, inward speed
+    sup.reset()
+    sup.stop_time = lambda force, speed: float("nan")
+    with pytest.raises(ConfigError, match="stop_time gave nan s"):
+        sup.update(0.6, np.array([-0.5, 0, 0, 0, 0, 0]))
+    sup.reset()
+    sup.switch_time = 0.05  # a fixed switch time is the user's: the rule does not apply
+    sup.update(0.6, np.array([-0.5, 0, 0, 0, 0, 0]))
+    assert sup.transition_time == 0.05
+
+
 def test_an_unknown_target_is_refused():
     from cmffc.control import Supervisor
     from cmffc.environment import Plane

@@ -396,8 +396,8 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
     return AdaptiveDamping(axis, normal, _ADAPTIVE_GRID, table,
                            fastest_damping(base, "responsive"), speeds,
                            safe(km0, bm0), kf * c.desired_force, estimator, c.desired_force,
-                           push_speed=cap, sample_time=sim.dt,
-                           prior_stiffness=km0)  # fmt: skip
+                           push_speed=cap, sample_time=sim.dt, prior_stiffness=km0,
+                           servo_stiffness=mass * spec.servo.bandwidth**2)  # fmt: skip
 
 
 def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:

@@ -21,7 +21,14 @@ metal below): the covariance is reset and the fit starts again.
   the compliance model back at 0.12 m/s, and the tool bounced off before the approach
   saw the contact.
 * **Contact stops the approach at once**: the supervisor goes from approach to force
-  mode at the first sample above the contact threshold (no compliance phase).
+  mode at the first sample above the contact threshold (no compliance phase), and the
+  desired position comes to rest over a stop time chosen from that sample
+  (:meth:`AdaptiveDamping.stop_time`). Against a part softer than the servo, the command
+  decides how far the tool goes on, and the stop is short (2Δt); against a part stiffer
+  than the servo, the part stops the tool, and a hard braking of the command makes the
+  servo pull it off the surface: the stop is the supervisor's longer one (20 ms).
+  The first sample's f/(v·Δt) tells them apart (below :data:`STOP_STIFFNESS_RATIO` times
+  the servo's stiffness M·ω²).
 * **In contact**, Bd is the fastest design of :func:`cmffc.tuning.responsive` at the
   largest converged stiffness estimate so far. Until then (and again after the object
   changed) it is the design at the impact bound: the tool met the surface within the
@@ -52,8 +59,8 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 
 __all__ = [
-    "CHANGE_ERROR", "DAMPING_FALL", "IMPACT_RISE", "LOSS_SAMPLES", "AdaptiveDamping",
-    "ObjectEstimator",
+    "CHANGE_ERROR", "DAMPING_FALL", "IMPACT_RISE", "LOSS_SAMPLES", "STOP_STIFFNESS_RATIO",
+    "AdaptiveDamping", "ObjectEstimator",
 ]  # fmt: skip
 
 #: Largest fall of the force axis's Bd in one sample in contact (×0.5): a sudden fall
@@ -66,6 +73,13 @@ LOSS_SAMPLES = 3
 #: A rise of the contact force within one sample by more than this many Fd is an impact
 #: (the surface, or a stiffer material below it): its Δf/(v·Δt) bounds the stiffness.
 IMPACT_RISE = 0.5
+#: A first contact whose stiffness bound f/(v·Δt) is below this many times the servo's
+#: stiffness M·ω² (its natural frequency on the part below twice the servo's bandwidth) is
+#: soft enough for a short stop (:meth:`AdaptiveDamping.stop_time`). Chosen in the gap of
+#: the contact benchmark's first contacts at 4 ms (their bound over M·ω²: 0.08–0.31 for
+#: Km = 1e3 N/m, 0.83–1.75 for 1e4, 9.0–12.6 for 1e5 and 1e6; PUMA560, ω = 50 rad/s),
+#: and checked on 30 cells it was not chosen on; see docs/contact.md.
+STOP_STIFFNESS_RATIO = 4.0
 #: A converged fit whose prediction misses the measured force by more than this fraction
 #: of it means that the object changed.
 CHANGE_ERROR = 0.25
@@ -229,6 +243,12 @@ class AdaptiveDamping:
     prior_stiffness: float = math.inf
     #: the stiffness the first contact sample implies [N/m] (NaN before it)
     impact_stiffness: float = math.nan
+    #: the servo's stiffness along the normal, M·ω² [N/m] (inf: none given, a long stop)
+    servo_stiffness: float = math.inf
+    #: the stop after a first contact softer than the servo [s] (NaN: 2 × sample_time)
+    short_stop: float = math.nan
+    #: the stop after a first contact as stiff as the servo or stiffer [s]
+    long_stop: float = 0.02
     _free: int = 0
     _last_force: float = 0.0
 
@@ -270,6 +290,27 @@ class AdaptiveDamping:
             self.in_contact = self.in_contact and self._free < LOSS_SAMPLES
         self.push = self.search_damping * (1.0 - force / self.desired_force)
         self.estimator.update(-float(position @ n), -float(velocity @ n), force)
+
+    def stop_time(self, force: float, speed: float) -> float:
+        """How long the approach takes to stop at the first contact [s].
+
+        Args:
+            force: the contact force at the first sample above the threshold [N].
+            speed: the approach's inward speed then [m/s].
+
+        The tool met the part within the last sample, so the part's stiffness is at
+        least f/(v·Δt) (:attr:`impact_stiffness`). Below :data:`STOP_STIFFNESS_RATIO`
+        times :attr:`servo_stiffness` the stop is :attr:`short_stop` (the command's
+        overtravel v·T/2 would press the part further), else :attr:`long_stop` (the part
+        stops the tool; braking the command hard pulls it off).
+        """
+        short = self.short_stop if math.isfinite(self.short_stop) else 2.0 * self.sample_time
+        if not (speed > 0.0 and math.isfinite(short) and math.isfinite(self.servo_stiffness)):
+            return self.long_stop
+        bound = force / (speed * self.sample_time)
+        if bound < STOP_STIFFNESS_RATIO * self.servo_stiffness:
+            return min(short, self.long_stop)
+        return self.long_stop
 
     def _table(self, table: np.ndarray, stiffness: float) -> float:
         grid = self.stiffness_grid

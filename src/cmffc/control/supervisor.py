@@ -30,15 +30,17 @@ would rebuild the offset towards −F/Kd while S is still near 1.)
 
 With ``target = "rest"`` (the adaptive policy, which does not know the object) the
 desired position does not go to a balanced position computed from an object model: it
-comes to rest from the approach's motion over ``min_switch_time`` (or ``switch_time``),
-at x + v·T/2 (the shortest smooth stop), and the force loop alone (Kd = 0 in force mode)
-finds the force. Coming back to where the contact was detected instead was tried: on
-stiff objects it pulls the tool off (more contact losses).
+comes to rest from the approach's motion over ``min_switch_time`` (or ``switch_time``, or
+what ``stop_time`` chooses from the first contact force), at x + v·T/2 (the shortest
+smooth stop), and the force loop alone (Kd = 0 in force mode) finds the force. Coming
+back to where the contact was detected instead was tried: on stiff objects it pulls the
+tool off (more contact losses).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -110,6 +112,11 @@ class Supervisor:
             rotation about the tool point and the axis across the first stroke
             (normal × direction), reached smoothly over the path's dwell (> 0) and
             carried along the surface with the normal.
+        stop_time: with ``target = "rest"`` and no fixed ``switch_time``: the stop's
+            duration [s] from the contact force at the switch [N] and the approach's
+            inward speed then [m/s] (the adaptive policy's
+            :meth:`~cmffc.control.adaptive.AdaptiveDamping.stop_time`); None:
+            ``min_switch_time``.
     """
 
     def __init__(
@@ -130,6 +137,7 @@ class Supervisor:
         path: Path | None = None,
         task_rotation: np.ndarray | None = None,
         tilt: float = 0.0,
+        stop_time: Callable[[float, float], float] | None = None,
     ) -> None:
         if not (np.isfinite(desired_force) and desired_force > 0):
             raise ConfigError(f"desired_force = {desired_force!r} N; it must be finite and > 0")
@@ -170,6 +178,7 @@ class Supervisor:
         if tilt != 0.0 and (self.path is None or not self.path.dwell > 0.0):
             raise ConfigError("a tilt needs a path with a dwell > 0 (the tool leans over it)")
         self.tilt = float(tilt)
+        self.stop_time = stop_time
         #: the axis the tool leans about (base frame, at the rest point), or None
         self._lean_axis = None if self.path is None else np.cross(plane.normal,
                                                                   self.path.direction)  # fmt: skip
@@ -225,13 +234,17 @@ class Supervisor:
             self.contact_time = t
             self.mode = COMPLIANCE
             if not self.compliance_phase:
-                self._enter_force(t, offset, offset_rate)
+                self._enter_force(t, offset, offset_rate, force)
         elif self.mode == COMPLIANCE and force > self.switch_ratio * self.desired_force:
-            self._enter_force(t, offset, offset_rate)
+            self._enter_force(t, offset, offset_rate, force)
         return self._phase(t)
 
     def _enter_force(
-        self, t: float, offset: np.ndarray | None, offset_rate: np.ndarray | None
+        self,
+        t: float,
+        offset: np.ndarray | None,
+        offset_rate: np.ndarray | None,
+        force: float,
     ) -> None:
         self.mode = FORCE
         self.switch_start = t
@@ -248,8 +261,13 @@ class Supervisor:
             self.transferred = mask.copy()
         self._from = ref
         if self.target == "rest":
-            self.transition_time = (self.min_switch_time if self.switch_time is None
-                                    else self.switch_time)  # fmt: skip
+            if self.switch_time is not None:
+                self.transition_time = self.switch_time
+            elif self.stop_time is not None:
+                approach_speed = -float(self.plane.normal @ ref.velocity[:3])
+                self.transition_time = self._checked_stop(self.stop_time(force, approach_speed))
+            else:
+                self.transition_time = self.min_switch_time
             self._balanced = ref.position + ref.velocity[:3] * (0.5 * self.transition_time)
             return
         self._balanced = self.plane.balanced_position(ref.position, self.desired_force)
@@ -261,6 +279,12 @@ class Supervisor:
         speed = float(inward @ ref.velocity[:3])
         wanted = 2.0 * gap / speed if gap > 0.0 and speed > 0.0 else 0.0
         self.transition_time = float(np.clip(wanted, self.min_switch_time, self.max_switch_time))
+
+    @staticmethod
+    def _checked_stop(duration: float) -> float:
+        if not (math.isfinite(duration) and duration > 0.0):
+            raise ConfigError(f"stop_time gave {duration!r} s; a stop lasts a finite time > 0")
+        return float(duration)
 
     def on_force_axes(self, vector: np.ndarray) -> np.ndarray:
         """The part of a base-frame translation (3,) along the force axes (task or base)."""

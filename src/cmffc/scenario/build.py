@@ -408,7 +408,11 @@ def cartesian_controller(
         policy = adaptive_policy(scenario, robot, approach)
     else:
         policy = _critical(scenario, direction)
-    cmffc = CartesianCmffc(robot, _supervisor(scenario, approach, plane, folder),
+    supervisor = _supervisor(scenario, approach, plane, folder)
+    if isinstance(policy, AdaptiveDamping):
+        policy.long_stop = supervisor.min_switch_time
+        supervisor.stop_time = policy.stop_time  # the stop from the first contact
+    cmffc = CartesianCmffc(robot, supervisor,
                            dt=scenario.simulation.dt, critical=policy,
                            inertia=inertia, stiffness=c.stiffness, damping=c.damping,
                            force_gain=c.force_gain)  # fmt: skip
