@@ -255,3 +255,25 @@ def test_the_adaptive_stop_time_follows_the_first_contact(km, short):
         long = build(spec.replace({"controller.switch_time": 0.02})).run().summary()
         assert r.summary().peak_force < 0.95 * long.peak_force
         assert r.summary().contact_losses == 0
+
+
+def test_a_force_that_rises_and_falls_by_turns_doubles_the_design_stiffness():
+    from cmffc.control.adaptive import ALTERNATION_SAMPLES, ALTERNATION_STEP
+
+    policy, _ = _policy()
+    n, fd = policy.normal, policy.desired_force
+    policy.observe(np.zeros(3), -0.01 * n, 0.5 * fd * np.concatenate((n, np.zeros(3))))
+    first = policy.impact_stiffness
+    high, low = 1.3 * fd, 0.7 * fd  # a period-2 cycle about Fd, steps above the limit
+    for k in range(ALTERNATION_SAMPLES + 1):
+        f = high if k % 2 == 0 else low
+        policy.observe(np.zeros(3), np.zeros(3), f * np.concatenate((n, np.zeros(3))))
+    assert policy.alternation_raises == 1
+    assert policy.design_stiffness == pytest.approx(min(2.0 * first, policy.prior_stiffness))
+    policy.reset()
+    small = 0.25 * ALTERNATION_STEP * fd  # a ripple, not a cycle of the loop
+    policy.observe(np.zeros(3), -0.01 * n, fd * np.concatenate((n, np.zeros(3))))
+    for k in range(3 * ALTERNATION_SAMPLES):
+        f = fd + (small if k % 2 == 0 else -small)
+        policy.observe(np.zeros(3), np.zeros(3), f * np.concatenate((n, np.zeros(3))))
+    assert policy.alternation_raises == 0

@@ -37,6 +37,11 @@ metal below): the covariance is reset and the fit starts again.
   one) raises the bound to Δf/(v·Δt). The bound is capped at the prior. Bd rises at
   once and falls by at most :data:`DAMPING_FALL` per sample, so a new estimate never
   makes the command jump.
+* **A period-2 oscillation** of the force in contact (it rises and falls by turns for
+  :data:`ALTERNATION_SAMPLES` samples, by more than :data:`ALTERNATION_STEP` Fd each) is
+  the sampled loop's pole beyond −1: the design is too soft for the object. At that
+  frequency position and speed alternate together, so the fit cannot separate Km from Bm
+  and does not correct itself; the design stiffness is doubled (up to the prior).
 * **Out of contact in force mode** (after a bounce: :data:`LOSS_SAMPLES` samples without
   force), Bd = Kf·Fd / v: the tool seeks the
   object at the speed v whose impact peak is 1.2 Fd at the estimated stiffness (capped
@@ -59,8 +64,8 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 
 __all__ = [
-    "CHANGE_ERROR", "DAMPING_FALL", "IMPACT_RISE", "LOSS_SAMPLES", "STOP_STIFFNESS_RATIO",
-    "AdaptiveDamping", "ObjectEstimator",
+    "ALTERNATION_SAMPLES", "ALTERNATION_STEP", "CHANGE_ERROR", "DAMPING_FALL", "IMPACT_RISE",
+    "LOSS_SAMPLES", "STOP_STIFFNESS_RATIO", "AdaptiveDamping", "ObjectEstimator",
 ]  # fmt: skip
 
 #: Largest fall of the force axis's Bd in one sample in contact (×0.5): a sudden fall
@@ -80,6 +85,14 @@ IMPACT_RISE = 0.5
 #: Km = 1e3 N/m, 0.83–1.75 for 1e4, 9.0–12.6 for 1e5 and 1e6; PUMA560, ω = 50 rad/s),
 #: and checked on 30 cells it was not chosen on; see docs/contact.md.
 STOP_STIFFNESS_RATIO = 4.0
+#: Samples in a row in contact whose force rises and falls by turns, each step above
+#: :data:`ALTERNATION_STEP` Fd: a period-2 oscillation, the sign of a design too soft for
+#: the object (the sampled loop's pole beyond −1). At that frequency the position and the
+#: speed alternate together, so the fit cannot tell Km from Bm and does not correct
+#: itself; the design stiffness is doubled instead (up to the prior).
+ALTERNATION_SAMPLES = 6
+#: See :data:`ALTERNATION_SAMPLES`.
+ALTERNATION_STEP = 0.1
 #: A converged fit whose prediction misses the measured force by more than this fraction
 #: of it means that the object changed.
 CHANGE_ERROR = 0.25
@@ -249,8 +262,12 @@ class AdaptiveDamping:
     short_stop: float = math.nan
     #: the stop after a first contact as stiff as the servo or stiffer [s]
     long_stop: float = 0.02
+    #: times a period-2 oscillation doubled the design stiffness
+    alternation_raises: int = 0
     _free: int = 0
     _last_force: float = 0.0
+    _last_rise: float = 0.0
+    _alternations: int = 0
 
     def reset(self) -> None:
         """Forget the object."""
@@ -260,9 +277,12 @@ class AdaptiveDamping:
         self.design_stiffness = math.nan
         self.last_damping = math.nan
         self.changes = 0
+        self.alternation_raises = 0
         self.impact_stiffness = math.nan
         self._free = 0
         self._last_force = 0.0
+        self._last_rise = 0.0
+        self._alternations = 0
 
     def observe(self, position: np.ndarray, velocity: np.ndarray, wrench: np.ndarray) -> None:
         """Feed one sample: tool position [m], velocity [m/s], measured wrench [N; N·m]."""
@@ -285,7 +305,9 @@ class AdaptiveDamping:
                 elif not bound <= self.impact_stiffness:  # NaN-safe: only ever stiffer
                     self.impact_stiffness = bound
             self.in_contact, self._free = True, 0
+            self._alternation(rise)
         else:  # contact is lost only after LOSS_SAMPLES samples without force in a row
+            self._alternations = 0
             self._free += 1
             self.in_contact = self.in_contact and self._free < LOSS_SAMPLES
         self.push = self.search_damping * (1.0 - force / self.desired_force)
@@ -311,6 +333,21 @@ class AdaptiveDamping:
         if bound < STOP_STIFFNESS_RATIO * self.servo_stiffness:
             return min(short, self.long_stop)
         return self.long_stop
+
+    def _alternation(self, rise: float) -> None:
+        """Count a force that rises and falls by turns; double the design at a cycle."""
+        step = ALTERNATION_STEP * self.desired_force
+        turned = rise * self._last_rise < 0.0 and min(abs(rise), abs(self._last_rise)) > step
+        self._last_rise = rise
+        self._alternations = self._alternations + 1 if turned else 0
+        if self._alternations < ALTERNATION_SAMPLES:
+            return
+        self._alternations = 0
+        known = [k for k in (self.design_stiffness, self.estimator.stiffness,
+                             self.impact_stiffness) if math.isfinite(k)]  # fmt: skip
+        if known:
+            self.design_stiffness = min(2.0 * max(known), self.prior_stiffness)
+            self.alternation_raises += 1
 
     def _table(self, table: np.ndarray, stiffness: float) -> float:
         grid = self.stiffness_grid
