@@ -277,3 +277,25 @@ def test_a_force_that_rises_and_falls_by_turns_doubles_the_design_stiffness():
         f = fd + (small if k % 2 == 0 else -small)
         policy.observe(np.zeros(3), np.zeros(3), f * np.concatenate((n, np.zeros(3))))
     assert policy.alternation_raises == 0
+
+
+def test_a_thin_layer_over_hard_metal_settles_without_a_period_two_cycle():
+    # 2 mm of 1e4 N/m over 1e6 N/m at 50 N, 4 ms: the first contact is softer than the
+    # servo (a short stop), the fit stays on the layer while the tool presses slowly onto
+    # the metal, and its design set off a 23 <-> 63 N cycle there; doubling the design at
+    # a period-2 oscillation ends it
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "adaptive", "object.stiffness": 1e4,
+        "object.damping": 100.0, "controller.desired_force": 50.0,
+        "object.substrate": {"depth": 0.002, "stiffness": 1e6, "damping": 1e4},
+        "controller.object_model": {"stiffness": 1e6, "damping": 1e4},
+        "controller.contact_threshold": 2.5, "simulation.dt": 0.004,
+        "simulation.servo_substeps": 4, "simulation.duration": 4.0,
+        "safety.force_limit": 500.0, "safety.max_force_reading": 1100.0})  # fmt: skip
+    built = build(spec)
+    s = built.run().summary()
+    assert built.controller.supervisor.transition_time == pytest.approx(0.008)  # type: ignore[attr-defined]
+    assert built.controller.supervisor.stop_time is not None  # type: ignore[attr-defined]
+    assert s.contact_losses == 0
+    assert s.settling_time <= 2.0
+    assert abs(s.steady_state_error) <= 0.02 * 50.0
