@@ -239,7 +239,7 @@ def test_a_first_contact_over_rsi_estimates_the_object_for_tuning(tmp_path):
     km = float(line.split("Km ")[1].split(" ")[0])
     bm = float(line.split("Bm ")[1].split(" ")[0])
     # the joint velocity over RSI is a difference of readings (second order, no lag): at
-    # 4 ms the fit of the impact's samples reads Km within 2 % (10170), Bm within 3 %
+    # 4 ms the fit of the impact's samples reads Km within 2 % (10200), Bm within 5 % (95.1)
     assert km == pytest.approx(1e4, rel=0.05)
     assert bm == pytest.approx(100.0, rel=0.1)
     log = np.genfromtxt(tmp_path / "c" / "rsi-client.csv", delimiter=",", names=True)
