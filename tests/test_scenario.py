@@ -193,6 +193,22 @@ def test_whole_numbers_are_accepted_for_floats_but_booleans_are_not():
         loads(BASE.replace("contact_threshold = 0.05", "contact_threshold = 2.0"))
 
 
+def test_a_contact_threshold_within_the_sensor_noise_is_refused_with_the_fix():
+    from cmffc import paper
+
+    spec = paper.scenario("cmffc-critical")
+    with pytest.raises(ConfigError) as e:
+        spec.replace({"sensor.noise": 0.05})  # the threshold is 0.05 N: one sigma
+    message = str(e.value)
+    assert "controller.contact_threshold = 0.05 N" in message
+    assert "5 x sensor.noise = 0.25 N" in message
+    assert "at least 0.25 N" in message
+    assert "{" not in message  # a check across sections does not dump the scenario
+    fixed = spec.replace({"sensor.noise": 0.05, "controller.contact_threshold": 0.25})
+    assert fixed.controller.contact_threshold == 0.25
+    assert spec.replace({"sensor.noise": 0.01}).sensor is not None  # 5 sigma: allowed
+
+
 def test_an_integration_step_too_long_for_the_contact_is_refused_with_the_fix():
     from cmffc import paper
     from cmffc.scenario import build

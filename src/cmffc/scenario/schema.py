@@ -360,6 +360,12 @@ class SimulationSpec(_Strict):
     )
 
 
+#: The contact threshold must be at least this many times the force noise's RMS: the
+#: noise then crosses it at a sample with probability 3e-7 (one-sided, Gaussian), about
+#: once in 4 hours at 4 ms.
+NOISE_THRESHOLD_RATIO = 5.0
+
+
 class Scenario(_Strict):
     """A whole scenario file."""
 
@@ -378,6 +384,21 @@ class Scenario(_Strict):
     path: PathSpec | None = _key("a stroke along the surface once the force has settled; "
                                  "default: press in place", default=None)  # fmt: skip
     simulation: SimulationSpec = SimulationSpec()
+
+    @model_validator(mode="after")
+    def _threshold_above_noise(self) -> Scenario:
+        # a threshold within the noise is crossed in free air: the approach stops before
+        # the part (a 0.05-N threshold with 0.05-N noise: 20 contact losses at Km = 1e5)
+        noise = self.sensor.noise if self.sensor is not None else 0.0
+        floor = NOISE_THRESHOLD_RATIO * noise
+        if self.controller.contact_threshold < floor:
+            raise ValueError(
+                f"controller.contact_threshold = {self.controller.contact_threshold:g} N is "
+                f"below {NOISE_THRESHOLD_RATIO:g} x sensor.noise = {floor:g} N: the noise alone "
+                f"crosses it in free air and the approach stops before the part; set it to "
+                f"at least {floor:g} N"
+            )
+        return self
 
     def replace(self, changes: Mapping[str, Any], source: str = "replace()") -> Scenario:
         """A new, validated scenario with dotted keys changed.
@@ -422,6 +443,9 @@ def _format_error(e: ValidationError, source: str) -> str:
     parts = []
     for err in e.errors():
         key = ".".join(str(p) for p in err["loc"])
+        if not key:  # a check across sections: its message names the keys
+            parts.append(err["msg"].removeprefix("Value error, "))
+            continue
         parts.append(f"{key}: {err['msg']} (got {err.get('input')!r})")
     return f"{source}: " + "; ".join(parts)
 
