@@ -299,3 +299,30 @@ def test_a_thin_layer_over_hard_metal_settles_without_a_period_two_cycle():
     assert s.contact_losses == 0
     assert s.settling_time <= 2.0
     assert abs(s.steady_state_error) <= 0.02 * 50.0
+
+
+def test_behind_a_filter_the_stop_reads_the_first_sample_as_the_filter_passed_it():
+    # a 30-Hz low-pass at 4 ms passes 9 % of a step at its first sample: a 1e6-N/m part
+    # must not read as one softer than the servo and get the short stop
+    from cmffc.sensor import Compensation
+
+    stage = Compensation(None, None, 30.0, 0.004)
+    b0 = stage.first_sample_gain
+    step = np.zeros(6)
+    step[0] = 10.0
+    stage(np.zeros(6), np.eye(3))  # at rest
+    assert stage(step, np.eye(3))[0] == pytest.approx(b0 * 10.0, rel=1e-12)
+    assert 0.05 < b0 < 0.15
+    assert Compensation(None).first_sample_gain == 1.0
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "adaptive", "object.stiffness": 1e6,
+        "object.damping": 1e4, "controller.desired_force": 10.0,
+        "controller.contact_threshold": 0.5, "simulation.dt": 0.004,
+        "simulation.servo_substeps": 4, "simulation.duration": 1.8,
+        "sensor.filter_cutoff": 30.0, "safety.force_limit": 100.0,
+        "safety.max_force_reading": 300.0})  # fmt: skip
+    built = build(spec)
+    policy = built.controller.controller.critical  # type: ignore[attr-defined]
+    assert policy.first_sample_gain == pytest.approx(b0, rel=1e-12)
+    built.run()
+    assert built.controller.supervisor.transition_time == pytest.approx(0.02)  # type: ignore[attr-defined]

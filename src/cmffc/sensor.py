@@ -182,6 +182,14 @@ class SimulatedSensor:
         return out
 
 
+def _butterworth(order: int, cutoff: float, dt: float) -> np.ndarray:
+    """The input stage's low-pass: a Butterworth filter as second-order sections."""
+    import scipy.signal
+
+    sos: np.ndarray = scipy.signal.butter(order, cutoff, fs=1.0 / dt, output="sos")
+    return sos
+
+
 class Compensation:
     """The controller's input stage: bias and tool weight off, base frame, low-pass.
 
@@ -217,10 +225,18 @@ class Compensation:
                 raise ConfigError(f"sensor filter cutoff = {cutoff!r} Hz; it must be in "
                                   f"(0, {nyquist:g}) Hz, below the Nyquist frequency at "
                                   f"dt = {dt:g} s")  # fmt: skip
-            import scipy.signal
-
-            self._sos = scipy.signal.butter(order, cutoff, fs=1.0 / dt, output="sos")
+            self._sos = _butterworth(order, cutoff, dt)
         self.reset()
+
+    @property
+    def first_sample_gain(self) -> float:
+        """What the filter passes of a step at its first sample (1 without a filter).
+
+        From rest, a cascade of second-order sections answers a step of size x with
+        b₀·x at once (b₀ the product of the sections' leading coefficients): a contact
+        force that appears within one sample reads that much of itself.
+        """
+        return 1.0 if self._sos is None else float(np.prod(self._sos[:, 0]))
 
     def reset(self) -> None:
         """Forget the filter's state (it restarts from the next reading)."""
