@@ -37,6 +37,7 @@ from cmffc.control.adaptive import AdaptiveDamping, ObjectEstimator
 from cmffc.exceptions import ConfigError
 from cmffc.scenario.build import Built, build
 from cmffc.scenario.schema import Scenario
+from cmffc.sensor import Compensation
 from cmffc.servo import servo_gains
 from cmffc.stability import effective_mass
 from cmffc.trajectory import Approach414
@@ -393,11 +394,15 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
     speeds = np.array([safe(float(k), float(k) * ratio) for k in _ADAPTIVE_GRID])
     estimator = ObjectEstimator(force_threshold=c.contact_threshold)
     cap = safe(km0, bm0) if prior is not None else math.inf
+    sensor = spec.sensor  # the input stage's low-pass reads b0 of the first contact sample
+    cutoff = sensor.filter_cutoff if sensor is not None else None
+    gain = Compensation(None, None, cutoff, sim.dt).first_sample_gain if cutoff else 1.0
     return AdaptiveDamping(axis, normal, _ADAPTIVE_GRID, table,
                            fastest_damping(base, "responsive"), speeds,
                            safe(km0, bm0), kf * c.desired_force, estimator, c.desired_force,
                            push_speed=cap, sample_time=sim.dt, prior_stiffness=km0,
-                           servo_stiffness=mass * spec.servo.bandwidth**2)  # fmt: skip
+                           servo_stiffness=mass * spec.servo.bandwidth**2,
+                           first_sample_gain=gain)  # fmt: skip
 
 
 def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:

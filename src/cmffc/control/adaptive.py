@@ -302,7 +302,7 @@ class AdaptiveDamping:
                 # sample, so it is at most v·Δt into it: Km ≳ Δf / (v·Δt) (the object's
                 # damping adds, which errs on the stiff side)
                 step = force if first else rise  # the first: all of it is new
-                bound = min(step / (speed * self.sample_time), self.prior_stiffness)
+                bound = min(self._contact_bound(step, speed), self.prior_stiffness)
                 if first:
                     self.impact_stiffness = bound
                     self.last_damping = math.nan  # its design applies at once
@@ -340,10 +340,14 @@ class AdaptiveDamping:
         short = self.short_stop if math.isfinite(self.short_stop) else 2.0 * self.sample_time
         if not (speed > 0.0 and math.isfinite(short) and math.isfinite(self.servo_stiffness)):
             return self.long_stop
-        bound = force / (self.first_sample_gain * speed * self.sample_time)
+        bound = self._contact_bound(force / self.first_sample_gain, speed)
         if bound < STOP_STIFFNESS_RATIO * self.servo_stiffness:
             return min(short, self.long_stop)
         return self.long_stop
+
+    def _contact_bound(self, force: float, speed: float) -> float:
+        """Km ≳ f/(v·Δt) [N/m]: a force that appeared within one sample at inward speed v."""
+        return force / (speed * self.sample_time)
 
     def _alternation(self, rise: float) -> None:
         """Count a force that rises and falls by turns; double the design at a cycle."""

@@ -410,10 +410,6 @@ def cartesian_controller(
         policy = _critical(scenario, direction)
     supervisor = _supervisor(scenario, approach, plane, folder)
     if isinstance(policy, AdaptiveDamping):
-        sensor = scenario.sensor
-        if sensor is not None and sensor.filter_cutoff is not None:
-            stage = Compensation(None, None, sensor.filter_cutoff, scenario.simulation.dt)
-            policy.first_sample_gain = stage.first_sample_gain  # the filter's first sample
         policy.long_stop = supervisor.min_switch_time
         supervisor.stop_time = policy.stop_time  # the stop from the first contact
     cmffc = CartesianCmffc(robot, supervisor,
