@@ -156,6 +156,20 @@ def test_a_sudden_rise_of_the_force_in_contact_raises_the_stiffness_bound():
     assert policy.impact_stiffness > first
 
 
+def test_after_a_single_contact_sample_the_object_is_sought_at_the_impact_bound_speed():
+    # one sample gives the fit no stiffness (its lower bound, 10 N/m): seeking the object at
+    # that object's speed came back to a 1e6 N/m part at the full approach speed
+    policy, spec = _policy()
+    n, dt, v = policy.normal, spec.simulation.dt, 0.0184
+    policy.observe(np.zeros(3), -v * n, 19.5 * np.concatenate((n, np.zeros(3))))
+    assert policy.estimator.updates == 1
+    assert not policy.estimator.converged
+    bound = policy.impact_stiffness
+    assert bound == pytest.approx(min(19.5 / (v * dt), policy.prior_stiffness))
+    assert policy.reapproach_speed() == pytest.approx(policy._table(policy.speed_table, bound))
+    assert policy.reapproach_speed() < 0.2 * policy._table(policy.speed_table, 10.0)
+
+
 def test_out_of_contact_the_force_mode_seeks_the_object_at_the_safe_speed():
     policy, spec = _policy()
     base = np.full(6, 20.0)

@@ -374,9 +374,19 @@ class AdaptiveDamping:
         return self._table(self.damping_table, stiffness)
 
     def reapproach_speed(self) -> float:
-        """The speed at which the force mode seeks the object out of contact [m/s]."""
+        """The speed at which the force mode seeks the object out of contact [m/s].
+
+        It is the speed table's at the stiffest of what is known: the design stiffness,
+        the first contact's bound and a converged estimate. An estimate that has not
+        converged is not used: after a single contact sample the fit has no stiffness
+        yet (its lower bound, 10 N/m), and seeking at that object's speed brought the
+        tool back to a 1e6 N/m part at the full approach speed (peaks of 53 and 102 N
+        after a first touch of 19 N, Fd = 1 N, 4 ms).
+        """
         e = self.estimator
-        return self._table(self.speed_table, e.stiffness) if e.updates else self.prior_speed
+        known = [k for k in (self.design_stiffness, self.impact_stiffness,
+                             e.stiffness if e.converged else math.nan) if math.isfinite(k)]  # fmt: skip
+        return self._table(self.speed_table, max(known)) if known else self.prior_speed
 
     def _push_cap(self) -> float:
         """The push speed allowed now [m/s].
