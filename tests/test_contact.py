@@ -202,3 +202,19 @@ def test_the_admittance_baseline_regulates_the_force_on_a_soft_object():
     assert r.contact_force[-1] == pytest.approx(1.0, abs=0.01)  # K = 0: no servo offset
     with pytest.raises(ConfigError, match="mass"):
         Admittance(built.robot, built.controller.supervisor, 0.01, mass=0.0)
+
+
+def test_the_benchmark_guard_limit_stays_above_the_unavoidable_first_impact():
+    from cmffc import contact_benchmark as cb
+    from cmffc.contact import physical_peak_bound
+
+    mass = cb._contact_mass()
+    # soft: the physical bound is far under 10 Fd, the limit is 10 Fd
+    assert cb.guard_limit(1e3, 1.0, 0.004, cb.PAPER_SPEED) == 10.0
+    # stiff: a 10-N limit would trip at the first sample of every row (18.4 N at 1e5 N/m)
+    bound = physical_peak_bound(cb.PAPER_SPEED, 0.004, mass, 1e5, 1e3)
+    assert bound > 10.0
+    assert cb.guard_limit(1e5, 1.0, 0.004, cb.PAPER_SPEED) == pytest.approx(2.0 * bound)
+    base = cb._base({"km": 1e5, "fd": 1.0, "dt": 0.004, "speed": "paper"}, cb.PAPER_SPEED)
+    assert base["safety.force_limit"] == pytest.approx(2.0 * bound)
+    assert base["safety.max_force_reading"] > base["safety.force_limit"]

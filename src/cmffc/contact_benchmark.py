@@ -20,8 +20,10 @@ speed. In each cell the rows are:
   is in ``contact_search.parquet``;
 * ``admittance`` — :class:`cmffc.control.admittance.Admittance` (M = 5 kg, D = 200 N·s/m).
 
-The guard's force limit is 10 × Fd, and its plausible-reading range 20 × Fd + 100 N. The
-run lasts 3 s past contact. The adaptive row's peak is held to 1.1 × the search's peak
+The guard's force limit is 10 × Fd, or twice the cell's physical bound on the first impact
+where that is higher (:func:`guard_limit`: a limit under the unavoidable impact trips at the
+first contact in every row, and its back-off decides the contact losses); its
+plausible-reading range is twice the limit + 100 N. The run lasts 3 s past contact. The adaptive row's peak is held to 1.1 × the search's peak
 + 0.02 Fd, and to no less than 1.12 Fd: reaching Fd is not an overshoot, so a search's
 best that never reaches Fd does not set a peak below it.
 """
@@ -29,6 +31,7 @@ best that never reaches Fd does not set a peak below it.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import math
 from dataclasses import asdict
 from pathlib import Path
@@ -44,7 +47,7 @@ from cmffc.scenario import build
 from cmffc.simulate import simulate
 from cmffc.trajectory import Approach414
 
-__all__ = ["BD_GRID", "ROWS", "cells", "report", "run", "verdict"]
+__all__ = ["BD_GRID", "ROWS", "cells", "guard_limit", "report", "run", "verdict"]
 
 ROWS = ("constant", "eq18", "eq18-wrong", "tuned", "adaptive", "best-constant", "admittance")
 BD_GRID = tuple(float(v) for v in np.geomspace(5.0, 5e4, 13))
@@ -61,15 +64,37 @@ def cells(quick: bool) -> list[dict[str, Any]]:
             for km in kms for fd in fds for dt in dts for s in speeds]  # fmt: skip
 
 
+@functools.cache
+def _contact_mass() -> float:
+    """The PUMA560's effective mass along the press's normal at the contact pose [kg]."""
+    model, _, _ = loop_model(build(paper.scenario("cmffc-critical")), 0)
+    return float(model.mass)
+
+
+@functools.cache
+def guard_limit(km: float, fd: float, dt: float, speed: float) -> float:
+    """The guard's force limit in a cell [N]: 10 Fd, or twice the physical bound if higher.
+
+    A limit below the first impact that the approach makes unavoidable (the physical
+    bound, :func:`cmffc.contact.physical_peak_bound`) trips at the first contact sample in
+    every row, and the guard's back-off (the command reverses from the approach speed to
+    the back-off speed within one sample) then pulls the tool off the part: the contact
+    losses would be the guard's, not the controller's.
+    """
+    bound = physical_peak_bound(speed, dt, _contact_mass(), km, km / 100.0)
+    return max(10.0 * fd, 2.0 * bound)
+
+
 def _base(cell: dict[str, Any], speed: float) -> dict[str, Any]:
     km, fd, dt = cell["km"], cell["fd"], cell["dt"]
     contact = Approach414(np.eye(4), [1.0, 0.0, 0.0], speed, 1.0).time_to_travel(0.02)
+    limit = guard_limit(km, fd, dt, speed)
     return {
         "object.stiffness": km, "object.damping": km / 100.0, "controller.desired_force": fd,
         "controller.contact_threshold": 0.05 * fd, "simulation.dt": dt,
         "simulation.servo_substeps": round(dt / 0.001), "approach.speed": speed,
-        "simulation.duration": round(contact + 3.0, 2), "safety.force_limit": 10.0 * fd,
-        "safety.max_force_reading": 20.0 * fd + 100.0,
+        "simulation.duration": round(contact + 3.0, 2), "safety.force_limit": limit,
+        "safety.max_force_reading": 2.0 * limit + 100.0,
     }  # fmt: skip
 
 
