@@ -94,6 +94,22 @@ def test_analyse_prints_exactly_the_json_keys(capsys):
     assert data["stable"] is True
 
 
+def test_analyse_warns_when_the_guard_limit_is_below_the_first_impact(capsys, tmp_path):
+    # at 18.4 mm/s a 1e5 N/m part gives an 18.4-N first impact; the default limit is 10 N
+    text = paper.scenario_text("cmffc-critical")
+    stiff = text.replace("stiffness = 1000.0 ", "stiffness = 100000.0 ").replace(
+        "damping = 10.0 ", "damping = 1000.0 ")  # fmt: skip
+    assert stiff != text
+    path = tmp_path / "stiff.toml"
+    path.write_text(stiff)
+    assert main(["analyse", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "force_limit 10 N is below the physical bound" in out
+    assert "approach at <= 10 mm/s" in out  # 18.4 mm/s x 10 N / 18.4 N: the bound is linear in v
+    assert main(["analyse", "cmffc-critical"]) == 0  # 1.2 N on the paper's soft object
+    assert "force_limit" not in capsys.readouterr().out
+
+
 def test_analyse_refuses_what_it_does_not_model():
     with pytest.raises(ConfigError, match="type = 'cmffc'"):
         analyse(build(paper.scenario("hcc-critical")))

@@ -242,6 +242,16 @@ def _cmd_analyse(args: argparse.Namespace) -> int:
         f"physical bound      {a.physical_bound:.4g} N on the first peak at "
         f"{built.approach.speed * 1e3:g} mm/s and {m.dt * 1e3:g} ms"
     )
+    limits = getattr(built.controller, "limits", None)  # the guard's, if there is one
+    if limits is not None:  # a guard limit under the unavoidable first impact trips at contact
+        limit = limits.force_limit
+        if limit < a.physical_bound:
+            safe = built.approach.speed * limit / a.physical_bound  # the bound is linear in v
+            print(
+                f"guard               force_limit {limit:g} N is below the physical bound: the "
+                f"guard will back the tool off at the first contact and it will bounce; "
+                f"approach at <= {safe * 1e3:.3g} mm/s or raise safety.force_limit"
+            )
     print(
         f"predicted           peak_force {p.peak_force:.4g} N, overshoot_percent "
         f"{p.overshoot_percent:.3g}, settling_time {p.settling_time:.3g} s, "
