@@ -255,7 +255,8 @@ def test_the_stop_is_short_after_a_first_contact_softer_than_the_servo():
 def test_the_adaptive_stop_time_follows_the_first_contact(km, short):
     # At 4 ms a 20-ms stop goes on v T / 2 = 0.18 mm after the contact is seen: on a part
     # softer than the servo that overtravel makes the first peak. On Km = 1e4 N/m the stop
-    # is 2 dt, and the peak is lower than with the 20-ms stop; on Km = 1e6 it stays 20 ms.
+    # is 2 dt, and the peak is lower than with the 20-ms stop; on Km = 1e6 it is the long
+    # stop, 1.5/omega = 30 ms.
     changes = {"controller.damping_policy": "adaptive", "object.stiffness": km,
                "object.damping": km / 100.0, "simulation.dt": 0.004,
                "simulation.servo_substeps": 4, "simulation.duration": 2.0,
@@ -264,11 +265,52 @@ def test_the_adaptive_stop_time_follows_the_first_contact(km, short):
     built = build(spec)
     r = built.run()
     stop = built.controller.supervisor.transition_time  # type: ignore[attr-defined]
-    assert stop == pytest.approx(0.008 if short else 0.02)
+    assert stop == pytest.approx(0.008 if short else 1.5 / spec.servo.bandwidth)
     if short:
         long = build(spec.replace({"controller.switch_time": 0.02})).run().summary()
         assert r.summary().peak_force < 0.95 * long.peak_force
         assert r.summary().contact_losses == 0
+
+
+def test_the_long_stop_never_pulls_on_a_tool_that_the_part_holds():
+    # the supervisor's stop (a quintic to rest v T/2 further), fed forward to the servo
+    # (kp = w^2, kv = 2w), pushes a tool held at the contact with M (a + kv v + kp x): it
+    # must stay >= 0 over the whole stop, which needs w T >= 1.24; T = 1/w pulls halfway
+    from cmffc.control.supervisor import _quintic_to_rest
+    from cmffc.servo import servo_gains
+
+    policy, spec = _policy()
+    w = spec.servo.bandwidth
+    kp, kv = servo_gains(w)
+    v = np.array([0.0184, 0.0, 0.0])
+
+    def least_push(duration: float) -> float:
+        pushes = []
+        for r in np.linspace(0.0, 1.0, 401):
+            x, xd, xdd = _quintic_to_rest(np.zeros(3), v, np.zeros(3), 0.5 * duration * v,
+                                          duration, r)  # fmt: skip
+            pushes.append(xdd[0] + kv * xd[0] + kp * x[0])
+        return min(pushes)
+
+    assert policy.long_stop == pytest.approx(1.5 / w)
+    assert least_push(policy.long_stop) > 0.0
+    assert least_push(1.2 / w) < 0.0  # below 1.24/w the stop pulls the tool off
+    assert least_push(1.0 / w) < 0.0
+
+
+def test_a_stiff_part_keeps_contact_after_the_first_impact():
+    # 1e6 N/m at 1 N, 4 ms and the paper's 18.4 mm/s, the guard's limit above the 184-N
+    # bound (as in the contact benchmark): the part holds the tool at the first contact,
+    # and the long stop keeps pushing it on; with a 20-ms stop (w T = 1) the servo's
+    # feedforward pulls it off once
+    spec = paper.scenario("cmffc-critical").replace({
+        "controller.damping_policy": "adaptive", "object.stiffness": 1e6,
+        "object.damping": 1e4, "simulation.dt": 0.004, "simulation.servo_substeps": 4,
+        "simulation.duration": 2.0, "safety.force_limit": 368.0,
+        "safety.max_force_reading": 836.0})  # fmt: skip
+    assert build(spec).run().summary().contact_losses == 0
+    short = build(spec.replace({"controller.switch_time": 0.02})).run().summary()
+    assert short.contact_losses >= 1
 
 
 def test_a_force_that_rises_and_falls_by_turns_doubles_the_design_stiffness():
@@ -339,4 +381,6 @@ def test_behind_a_filter_the_stop_reads_the_first_sample_as_the_filter_passed_it
     policy = built.controller.controller.critical  # type: ignore[attr-defined]
     assert policy.first_sample_gain == pytest.approx(b0, rel=1e-12)
     built.run()
-    assert built.controller.supervisor.transition_time == pytest.approx(0.02)  # type: ignore[attr-defined]
+    stop = built.controller.supervisor.transition_time  # type: ignore[attr-defined]
+    assert stop == pytest.approx(policy.long_stop)  # not the short 2 dt
+    assert policy.long_stop > 2.0 * 0.004

@@ -33,7 +33,7 @@ from cmffc.contact import (
     physical_peak_bound,
     predict,
 )
-from cmffc.control.adaptive import AdaptiveDamping, ObjectEstimator
+from cmffc.control.adaptive import LONG_STOP_SERVO_TIMES, AdaptiveDamping, ObjectEstimator
 from cmffc.exceptions import ConfigError
 from cmffc.scenario.build import Built, build
 from cmffc.scenario.schema import Scenario
@@ -402,7 +402,9 @@ def adaptive_policy(spec: Scenario, robot: Any, approach: Approach414) -> Adapti
                            safe(km0, bm0), kf * c.desired_force, estimator, c.desired_force,
                            push_speed=cap, sample_time=sim.dt, prior_stiffness=km0,
                            servo_stiffness=mass * spec.servo.bandwidth**2,
-                           first_sample_gain=gain)  # fmt: skip
+                           first_sample_gain=gain,
+                           long_stop=max(LONG_STOP_SERVO_TIMES / spec.servo.bandwidth,
+                                         2.0 * sim.dt))  # fmt: skip
 
 
 def robot_q0(spec: Scenario, robot: Any) -> np.ndarray:

@@ -25,8 +25,9 @@ metal below): the covariance is reset and the fit starts again.
   desired position comes to rest over a stop time chosen from that sample
   (:meth:`AdaptiveDamping.stop_time`). Against a part softer than the servo, the command
   decides how far the tool goes on, and the stop is short (2Δt); against a part stiffer
-  than the servo, the part stops the tool, and a hard braking of the command makes the
-  servo pull it off the surface: the stop is the supervisor's longer one (20 ms).
+  than the servo, the part holds the tool, and braking the command within less than
+  1.24/ω makes the servo's feedforward pull it off the surface: the stop is
+  :data:`LONG_STOP_SERVO_TIMES`/ω (30 ms at ω = 50 rad/s).
   The first sample's f/(v·Δt) tells them apart (below :data:`STOP_STIFFNESS_RATIO` times
   the servo's stiffness M·ω²).
 * **In contact**, Bd is the fastest design of :func:`cmffc.tuning.responsive` at the
@@ -65,7 +66,8 @@ from cmffc.exceptions import ConfigError
 
 __all__ = [
     "ALTERNATION_SAMPLES", "ALTERNATION_STEP", "CHANGE_ERROR", "DAMPING_FALL", "IMPACT_RISE",
-    "LOSS_SAMPLES", "STOP_STIFFNESS_RATIO", "AdaptiveDamping", "ObjectEstimator",
+    "LONG_STOP_SERVO_TIMES", "LOSS_SAMPLES", "STOP_STIFFNESS_RATIO", "AdaptiveDamping",
+    "ObjectEstimator",
 ]  # fmt: skip
 
 #: Largest fall of the force axis's Bd in one sample in contact (×0.5): a sudden fall
@@ -85,6 +87,14 @@ IMPACT_RISE = 0.5
 #: Km = 1e3 N/m, 0.83–1.75 for 1e4, 9.0–12.6 for 1e5 and 1e6; PUMA560, ω = 50 rad/s),
 #: and checked on 30 cells it was not chosen on; see docs/contact.md.
 STOP_STIFFNESS_RATIO = 4.0
+#: The stop after a first contact as stiff as the servo or stiffer lasts this many of the
+#: servo's time constants 1/ω. The stop is a quintic to rest (the supervisor's, from the
+#: approach speed v, over T, to v·T/2 further). Fed forward to a servo kp = ω², kv = 2ω, it
+#: pushes a tool that the part holds with M·v·{−6r(1−r)/T + 2ω(1 − 3r² + 2r³)
+#: + ω²T(r − r³ + r⁴/2)} at r = t/T, which stays ≥ 0 over the whole stop only if ωT ≥ 1.24:
+#: a shorter stop pulls the tool off the part halfway through. 1.5 keeps a margin; 2 pressed
+#: medium parts further (its overtravel v·T/2), see docs/contact.md.
+LONG_STOP_SERVO_TIMES = 1.5
 #: Samples in a row in contact whose force rises and falls by turns, each step above
 #: :data:`ALTERNATION_STEP` Fd: a period-2 oscillation, the sign of a design too soft for
 #: the object (the sampled loop's pole beyond −1). At that frequency the position and the
@@ -261,6 +271,8 @@ class AdaptiveDamping:
     #: the stop after a first contact softer than the servo [s] (NaN: 2 × sample_time)
     short_stop: float = math.nan
     #: the stop after a first contact as stiff as the servo or stiffer [s]
+    #: (:func:`cmffc.tuning.adaptive_policy` sets it to :data:`LONG_STOP_SERVO_TIMES`/ω,
+    #: and no shorter than the short stop)
     long_stop: float = 0.02
     #: times a period-2 oscillation doubled the design stiffness
     alternation_raises: int = 0
@@ -335,7 +347,8 @@ class AdaptiveDamping:
         Km = 1e3, and changed nothing on stiff ones.) Below :data:`STOP_STIFFNESS_RATIO`
         times :attr:`servo_stiffness` the stop is :attr:`short_stop` (the command's
         overtravel v·T/2 would press the part further), else :attr:`long_stop` (the part
-        stops the tool; braking the command hard pulls it off).
+        holds the tool; a stop shorter than 1.24/ω pulls it off, see
+        :data:`LONG_STOP_SERVO_TIMES`).
         """
         short = self.short_stop if math.isfinite(self.short_stop) else 2.0 * self.sample_time
         if not (speed > 0.0 and math.isfinite(short) and math.isfinite(self.servo_stiffness)):
@@ -384,8 +397,9 @@ class AdaptiveDamping:
         after a first touch of 19 N, Fd = 1 N, 4 ms).
         """
         e = self.estimator
-        known = [k for k in (self.design_stiffness, self.impact_stiffness,
-                             e.stiffness if e.converged else math.nan) if math.isfinite(k)]  # fmt: skip
+        fitted = e.stiffness if e.converged else math.nan
+        known = [k for k in (self.design_stiffness, self.impact_stiffness, fitted)
+                 if math.isfinite(k)]  # fmt: skip
         return self._table(self.speed_table, max(known)) if known else self.prior_speed
 
     def _push_cap(self) -> float:

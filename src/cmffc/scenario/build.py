@@ -410,7 +410,6 @@ def cartesian_controller(
         policy = _critical(scenario, direction)
     supervisor = _supervisor(scenario, approach, plane, folder)
     if isinstance(policy, AdaptiveDamping):
-        policy.long_stop = supervisor.min_switch_time
         supervisor.stop_time = policy.stop_time  # the stop from the first contact
     cmffc = CartesianCmffc(robot, supervisor,
                            dt=scenario.simulation.dt, critical=policy,
