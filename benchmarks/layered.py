@@ -1,7 +1,8 @@
 """A soft layer over a stiff substrate: the adaptive policy with and without a belief.
 
 The paper's press at 18.4 mm/s with ``[object.substrate]`` (Bm = Km/100 s in both
-layers), 4 s, the guard's force limit at 10 Fd as in the contact benchmark; each case with
+layers), 4 s, the guard's force limit at 10 Fd (the contact benchmark's rule gives the same:
+the first contact is on the soft layer); each case with
 no ``[controller.object_model]`` (nothing known of what is below) and with the substrate
 as the object model (the stiffest object expected). Prints the table of docs/contact.md.
 

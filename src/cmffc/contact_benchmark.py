@@ -23,9 +23,10 @@ speed. In each cell the rows are:
 The guard's force limit is 10 × Fd, or twice the cell's physical bound on the first impact
 where that is higher (:func:`guard_limit`: a limit under the unavoidable impact trips at the
 first contact in every row, and its back-off decides the contact losses); its
-plausible-reading range is twice the limit + 100 N. The run lasts 3 s past contact. The adaptive row's peak is held to 1.1 × the search's peak
-+ 0.02 Fd, and to no less than 1.12 Fd: reaching Fd is not an overshoot, so a search's
-best that never reaches Fd does not set a peak below it.
+plausible-reading range is twice the limit + 100 N. The run lasts 3 s past contact. The
+adaptive row's peak is held to 1.1 × the search's peak + 0.02 Fd, and to no less than
+1.12 Fd: reaching Fd is not an overshoot, so a search's best that never reaches Fd does
+not set a peak below it.
 """
 
 from __future__ import annotations
