@@ -73,6 +73,12 @@ def _contact_mass() -> float:
 
 
 @functools.cache
+def _physical_bound(km: float, dt: float, speed: float) -> float:
+    """A cell's :func:`~cmffc.contact.physical_peak_bound` (Bm = Km/100 s) [N]."""
+    return physical_peak_bound(speed, dt, _contact_mass(), km, km / 100.0)
+
+
+@functools.cache
 def guard_limit(km: float, fd: float, dt: float, speed: float) -> float:
     """The guard's force limit in a cell [N]: 10 Fd, or twice the physical bound if higher.
 
@@ -82,8 +88,7 @@ def guard_limit(km: float, fd: float, dt: float, speed: float) -> float:
     the back-off speed within one sample) then pulls the tool off the part: the contact
     losses would be the guard's, not the controller's.
     """
-    bound = physical_peak_bound(speed, dt, _contact_mass(), km, km / 100.0)
-    return max(10.0 * fd, 2.0 * bound)
+    return max(10.0 * fd, 2.0 * _physical_bound(km, dt, speed))
 
 
 def _base(cell: dict[str, Any], speed: float) -> dict[str, Any]:
@@ -146,8 +151,6 @@ def _one(args: tuple[dict[str, Any], float, str, dict[str, Any]]) -> dict[str, A
         else:
             result = built.run()
         s = summarise(result)
-        model, _, _ = loop_model(build(paper.scenario("cmffc-critical").replace(
-            {**changes, "controller.damping_policy": "constant"})), 0)  # fmt: skip
     except CmffcError as e:
         return {**out, "error": " ".join(str(e).split())[:200]}
     out.update(asdict(s))
@@ -162,8 +165,7 @@ def _one(args: tuple[dict[str, Any], float, str, dict[str, Any]]) -> dict[str, A
         out["force_rms_after_settling"] = math.nan
     accel = result.command_acceleration[:, :3] @ -result.normal
     out["peak_command_acceleration"] = float(np.nanmax(np.abs(accel)))
-    out["physical_bound"] = physical_peak_bound(speed, cell["dt"], model.mass, cell["km"],
-                                                cell["km"] / 100.0)  # fmt: skip
+    out["physical_bound"] = _physical_bound(cell["km"], cell["dt"], speed)
     return out
 
 

@@ -371,10 +371,10 @@ class AdaptiveDamping:
         if self._alternations < ALTERNATION_SAMPLES:
             return
         self._alternations = 0
-        known = [k for k in (self.design_stiffness, self.estimator.stiffness,
-                             self.impact_stiffness) if math.isfinite(k)]  # fmt: skip
-        if known:
-            self.design_stiffness = min(2.0 * max(known), self.prior_stiffness)
+        known = _stiffest(self.design_stiffness, self.estimator.stiffness,
+                          self.impact_stiffness)  # fmt: skip
+        if math.isfinite(known):
+            self.design_stiffness = min(2.0 * known, self.prior_stiffness)
             self.alternation_raises += 1
 
     def _table(self, table: np.ndarray, stiffness: float) -> float:
@@ -397,10 +397,9 @@ class AdaptiveDamping:
         after a first touch of 19 N, Fd = 1 N, 4 ms).
         """
         e = self.estimator
-        fitted = e.stiffness if e.converged else math.nan
-        known = [k for k in (self.design_stiffness, self.impact_stiffness, fitted)
-                 if math.isfinite(k)]  # fmt: skip
-        return self._table(self.speed_table, max(known)) if known else self.prior_speed
+        known = _stiffest(self.design_stiffness, self.impact_stiffness,
+                          e.stiffness if e.converged else math.nan)  # fmt: skip
+        return self._table(self.speed_table, known) if math.isfinite(known) else self.prior_speed
 
     def _push_cap(self) -> float:
         """The push speed allowed now [m/s].
@@ -452,3 +451,9 @@ class AdaptiveDamping:
             wanted = max(wanted, DAMPING_FALL * self.last_damping)  # in contact Bd falls gradually
         self.last_damping = out[self.axis] = wanted
         return out
+
+
+def _stiffest(*stiffnesses: float) -> float:
+    """The largest of the finite values [N/m]; NaN if none is finite."""
+    finite = [k for k in stiffnesses if math.isfinite(k)]
+    return max(finite) if finite else math.nan
