@@ -131,13 +131,13 @@ class Robot:
         return m.SerializeToString()
 
 
-def cycle_for(robot: Robot, cycle: float = 0.004) -> EgmCycle:
+def cycle_for(robot: Robot, cycle: float = 0.004, **settings) -> EgmCycle:
     b = robot.built
     return EgmCycle(
         b.controller,
         b.robot,
         b.q0,
-        CycleSettings(cycle, "pose", LIMITS),
+        CycleSettings(cycle, "pose", LIMITS, **settings),
         EgmForce(),
         lambda: b.supervisor.normal,
     )
@@ -211,7 +211,9 @@ def test_a_second_sender_gets_no_answer_and_does_not_move_the_robot():
     def session(forge: bool) -> tuple[list[bytes], object]:
         port = free_port()
         robot, forger = Robot(), Robot()
-        cycle = cycle_for(robot)
+        # lock-step and a long silence: on a loaded machine neither a late answer nor a
+        # slow test thread may end the session (the forger is what is measured)
+        cycle = cycle_for(robot, stop_after=3.0, lockstep=True)
         client = EgmClient(cycle, ("127.0.0.1", port))
         result: dict = {}
         thread = threading.Thread(target=lambda: result.setdefault("r", client.run()))
