@@ -54,8 +54,28 @@ def _parse_angles(text: str | None, robot: Robot) -> np.ndarray:
     return q
 
 
+def _plant_option(parser: argparse.ArgumentParser, default: str | None = "pinocchio") -> None:
+    from cmffc.sim.loop import PLANTS
+
+    parser.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default=default,
+        help="the physics: cmffc's own (pinocchio) or MuJoCo's (cmffc[mujoco])"
+        + ("" if default else "; default: the scenario's simulation.plant"),
+    )
+
+
 def _cmd_model(args: argparse.Namespace) -> int:
     robot = _load_robot(args.robot, args.tool_frame, args.friction)
+    if args.mjcf:
+        from cmffc.sim.mujoco import MujocoModel, pretty
+
+        model = MujocoModel(robot)  # compiled: MuJoCo accepts what is written
+        path = Path(args.mjcf)
+        path.write_text(pretty(model.xml))
+        print(f"wrote {path}: {model.model.nbody - 1} bodies, {model.model.njnt} joints")
+        return 0
     q = _parse_angles(args.q, robot)
     np.set_printoptions(precision=4, suppress=True, linewidth=100)
     print(robot)
@@ -119,6 +139,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     else:
         spec, folder = load(args.file)
     name = spec.name or Path(args.file).stem
+    if args.plant is not None:
+        spec = spec.replace({"simulation.plant": args.plant}, "--plant")
     built = build(spec, folder)
     impact = built.first_impact()
     if impact is not None and impact.warning():
@@ -319,7 +341,12 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
             f"--delays {args.delays!r}: give whole numbers of samples >= 0, e.g. 0,1,2"
         )
     frame = contact_benchmark.run(
-        out, quick=args.quick, workers=args.workers, delays=delays, latency=args.latency
+        out,
+        quick=args.quick,
+        workers=args.workers,
+        delays=delays,
+        latency=args.latency,
+        plant=args.plant,
     )
     print(f"{len(frame)} rows; wrote {out / 'contact.parquet'}, {out / 'CONTACT.md'} and figures")
     print(contact_benchmark.verdict(frame))
@@ -388,6 +415,9 @@ def _build_parser() -> argparse.ArgumentParser:
     model.add_argument("--tool-frame", help="tool frame of a URDF robot")
     model.add_argument("--q", help="joint angles in degrees, comma-separated (default: qn)")
     model.add_argument("--friction", action="store_true", help="include joint friction")
+    model.add_argument(
+        "--mjcf", metavar="FILE", help="write the arm's MuJoCo model to FILE (cmffc[mujoco])"
+    )
     model.set_defaults(func=_cmd_model)
 
     scen = sub.add_parser("scenario", help="print a shipped scenario (to copy and edit)")
@@ -402,6 +432,7 @@ def _build_parser() -> argparse.ArgumentParser:
     simu.add_argument("file", help="scenario TOML file, or a shipped case name")
     simu.add_argument("--out", required=True, help="output directory")
     simu.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    _plant_option(simu, default=None)
     simu.set_defaults(func=_cmd_simulate)
 
     swp = sub.add_parser("sweep", help="run a parameter study (a sweep file) into a Parquet table")
@@ -451,6 +482,7 @@ def _build_parser() -> argparse.ArgumentParser:
         help="the latency grid: 4 ms, Fd 1 and 10 N, Km 1e2..1e6, delays 0, 1, 2, 4 samples",
     )
     bench.add_argument("--workers", type=int, help="worker processes (default: the cores)")
+    _plant_option(bench)
     bench.add_argument("--force", action="store_true", help="write into a non-empty directory")
     bench.set_defaults(func=_cmd_benchmark)
 

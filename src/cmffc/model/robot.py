@@ -217,6 +217,11 @@ class Robot:
         return int(self.model.nv)
 
     @property
+    def tool_frame_id(self) -> int:
+        """The Pinocchio frame id of the tool point (the frame `pose()` reports)."""
+        return self._fid
+
+    @property
     def lower_limits(self) -> np.ndarray:
         """Lower joint limits [rad], (n,)."""
         return np.array(self.model.lowerPositionLimit)

@@ -291,7 +291,14 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     substeps = sim.servo_substeps if servo else 1
     sensor_delay = resolved.sensor.delay if resolved.sensor is not None else 0.0
     settings = Settings(
-        sim.duration, sim.dt, substeps, sim.integration_substeps, sim.command_delay, sensor_delay
+        sim.duration,
+        sim.dt,
+        substeps,
+        sim.integration_substeps,
+        sim.command_delay,
+        sensor_delay,
+        sim.plant,
+        sim.mujoco_substeps,
     )
     hint = check_numerics(resolved, robot, q0, plane, settings)
     return Built(

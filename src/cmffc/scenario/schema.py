@@ -269,6 +269,14 @@ class SimulationSpec(Strict):
         "s",
         default=0.0,
     )
+    plant: Literal["pinocchio", "mujoco"] = key(
+        "the physics: cmffc's own (Pinocchio, Eq. 12, Runge–Kutta–Gill) or MuJoCo's "
+        "(cmffc[mujoco])",
+        default="pinocchio",
+    )
+    mujoco_substeps: Annotated[int, Field(ge=1)] = key(
+        "MuJoCo steps per servo update (plant = 'mujoco')", default=10
+    )
 
 
 #: The contact threshold must be at least this many times the force noise's RMS: the

@@ -24,7 +24,20 @@ from cmffc.sim.plant import SampledPlant, Servo, ServoedArm
 from cmffc.sim.results import SimulationResult
 from cmffc.world.surfaces import Surface
 
-__all__ = ["FunctionSensor", "SensorModel", "Settings", "StopLoop", "run_loop", "simulate"]
+__all__ = [
+    "PLANTS",
+    "FunctionSensor",
+    "SensorModel",
+    "Settings",
+    "StopLoop",
+    "make_arm",
+    "run_loop",
+    "simulate",
+]
+
+
+#: The plants a simulation can run on.
+PLANTS = ("pinocchio", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -40,6 +53,10 @@ class Settings:
             the servo period).
         sensor_delay: how old the force reading is when the controller gets it [s], ≥ 0
             (rounded to the servo period).
+        plant: the physics: ``"pinocchio"`` (cmffc's own: `cmffc.sim.plant.ServoedArm`)
+            or ``"mujoco"`` (`cmffc.sim.mujoco.MujocoArm`, cmffc[mujoco]).
+        mujoco_substeps: MuJoCo steps per servo update, ≥ 1 (the MuJoCo plant only;
+            the Pinocchio plant integrates with ``integration_substeps``).
     """
 
     duration: float = 5.0
@@ -48,6 +65,8 @@ class Settings:
     integration_substeps: int = 1
     command_delay: float = 0.0
     sensor_delay: float = 0.0
+    plant: str = "pinocchio"
+    mujoco_substeps: int = 10
 
     def __post_init__(self) -> None:
         for name in ("duration", "dt"):
@@ -58,10 +77,12 @@ class Settings:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} = {value!r} s; it must be finite and >= 0")
-        for name in ("servo_substeps", "integration_substeps"):
+        for name in ("servo_substeps", "integration_substeps", "mujoco_substeps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ConfigError(f"{name} = {value!r}; it must be a whole number >= 1")
+        if self.plant not in PLANTS:
+            raise ConfigError(f"plant = {self.plant!r}; it must be one of {', '.join(PLANTS)}")
 
     @property
     def samples(self) -> int:
@@ -187,6 +208,48 @@ def run_loop(
     return result
 
 
+def make_arm(
+    robot: Robot,
+    plane: Surface,
+    q0: npt.ArrayLike,
+    settings: Settings,
+    servo: Servo | None = None,
+    local_force: bool = False,
+) -> ServoedArm:
+    """The arm under its servo on ``settings.plant``'s physics, at rest at ``q0`` [rad].
+
+    Raises:
+        ConfigError: a bad start pose, or a plant that cannot run this arm and object
+            (MuJoCo not installed, an object it cannot model).
+    """
+    delays = settings.command_delay_steps, settings.sensor_delay_steps
+    if settings.plant == "mujoco":
+        from cmffc.sim.mujoco import MujocoArm  # MuJoCo is loaded only when asked for
+
+        return MujocoArm(
+            robot,
+            plane,
+            q0,
+            settings.dt,
+            servo,
+            settings.servo_substeps,
+            settings.mujoco_substeps,
+            local_force,
+            *delays,
+        )
+    return ServoedArm(
+        robot,
+        plane,
+        q0,
+        settings.dt,
+        servo,
+        settings.servo_substeps,
+        settings.integration_substeps,
+        local_force,
+        *delays,
+    )
+
+
 def simulate(
     robot: Robot,
     plane: Surface,
@@ -235,17 +298,7 @@ def simulate(
             pose, wrench = plan(t)
             sink.set_target(pose, wrench)
 
-    arm = ServoedArm(
-        robot,
-        plane,
-        q0,
-        settings.dt,
-        servo,
-        settings.servo_substeps,
-        settings.integration_substeps,
-        command_delay=settings.command_delay_steps,
-        sensor_delay=settings.sensor_delay_steps,
-    )
+    arm = make_arm(robot, plane, q0, settings, servo)
     return run_loop(
         arm, controller, settings, plane.normal, name=name, sensor=sensor, before_step=before_step
     )

@@ -223,8 +223,8 @@ class ServoedArm:
         q, qd = self.y[:n].copy(), self.y[n:].copy()
         local = None
         if self.local_force:  # along the local normal, not the first contact's
-            local = self.plane.normal_force(*robot.tool_point_motion(q, qd))
-        wrench, pose = self.plant.wrench(q, qd), robot.pose(q)
+            local = self._normal_force(q, qd)
+        wrench, pose = self._wrench(q, qd), robot.pose(q)
         sensed = None if self._sensed is None else self._sensed.at(self._tick)
         return Measurement(q, qd, wrench, pose, local, sensed)
 
@@ -232,7 +232,20 @@ class ServoedArm:
         """What the force sensor sees now: the wrench on the tool and the tool pose."""
         n, y = self.joints, self.y
         q, qd = y[:n].copy(), y[n:].copy()
-        return self.plant.wrench(q, qd), self.robot.pose(q)
+        return self._wrench(q, qd), self.robot.pose(q)
+
+    # the physics: what another engine's plant replaces (`cmffc.sim.mujoco.MujocoArm`)
+    def _advance(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The state one servo period after ``y`` under held joint torques ``tau``."""
+        return self.plant.advance(y, tau, self.h, self.integration_substeps)
+
+    def _wrench(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The object's wrench on the tool [N; N·m], base frame, at the current state."""
+        return self.plant.wrench(q, qd)
+
+    def _normal_force(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """The contact force along the local normal [N] at the current state."""
+        return self.plane.normal_force(*self.robot.tool_point_motion(q, qd))
 
     def _held(self, command: Command) -> Command:
         """``command`` holding the start pose at rest: what the servo has before the first."""
@@ -260,7 +273,7 @@ class ServoedArm:
             for _ in range(self.substeps):
                 active = command if line is None else line.at(self._tick)
                 tau = self._torque(active, self.y[:n], self.y[n:])
-                self.y = self.plant.advance(self.y, tau, self.h, self.integration_substeps)
+                self.y = self._advance(self.y, tau)
                 self._tick += 1
                 if self._sensed is not None:
                     self._sensed.send(self._tick, self._view())

@@ -189,6 +189,7 @@ def _one(args: tuple[dict[str, Any], float, str, dict[str, Any]]) -> dict[str, A
         "row": row,
         "error": "",
         "constant_damping": damping,
+        "plant": changes.get("simulation.plant", "pinocchio"),
     }
     try:
         built = build(paper.scenario("cmffc-critical").replace(changes))
@@ -250,10 +251,12 @@ def run(
     workers: int | None = None,
     delays: tuple[int, ...] = (0,),
     latency: bool = False,
+    plant: str = "pinocchio",
 ) -> Any:
     """Run the benchmark into ``out``; returns the table (pandas DataFrame).
 
-    ``delays`` (command delays in samples) and ``latency`` choose the grid (`cells()`).
+    ``delays`` (command delays in samples) and ``latency`` choose the grid (`cells()`);
+    ``plant`` the physics every run is simulated on (``simulation.plant``).
     """
     import pandas as pd
 
@@ -264,7 +267,7 @@ def run(
     with process_pool(workers) as pool:
         speeds = list(pool.map(_speed, grid))
         jobs = [
-            (cell, speed, row, changes)
+            (cell, speed, row, {**changes, "simulation.plant": plant})
             for cell, speed in zip(grid, speeds, strict=True)
             for row, changes in _tasks(cell, speed)
         ]
