@@ -253,13 +253,20 @@ def test_a_second_sender_gets_no_answer_and_does_not_move_the_robot():
 
 # ------------------------------------------------------------------ client and emulator
 def run_egm_pair(
-    tmp_path, scenario: str, duration: float, extra=(), emulator_extra=(), command=("egm",)
+    tmp_path,
+    scenario: str,
+    duration: float,
+    extra=(),
+    emulator_extra=(),
+    command=("egm",),
+    client_extra=(),
 ):
     """``cmffc egm`` and ``cmffc emulate-egm`` in separate processes over loopback, lock-step."""
     port = free_port()
     common = ["--lockstep", *extra]
     client = subprocess.Popen(
-        [*CLI, *command, scenario, *common, "--listen", f"127.0.0.1:{port}", "--stop-after", "2",
+        [*CLI, *command, scenario, *common, *client_extra, "--listen", f"127.0.0.1:{port}",
+         "--stop-after", "2",
          "--wait", "600", "--out", str(tmp_path / "c")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
@@ -418,3 +425,22 @@ def test_the_force_sign_and_frame_of_measured_force():
     np.testing.assert_allclose(in_tool[:3], pose[:3, :3] @ [0, 0, 5.0], atol=1e-12)
     with pytest.raises(ConfigError, match="--force-sign"):
         EgmForce(sign=2.0)
+
+
+def test_a_session_s_rerun_recording_holds_its_log(tmp_path):
+    pytest.importorskip("rerun", reason="recordings need cmffc[viz]")
+    from test_recording import columns
+
+    rrd = tmp_path / "session.rrd"
+    emulator, code, out, _ = run_egm_pair(
+        tmp_path, "cmffc-critical", 2.5, client_extra=("--rerun", str(rrd))
+    )
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    log = np.genfromtxt(tmp_path / "c" / "egm-client.csv", delimiter=",", names=True)
+    series = columns(rrd, "/plots/force/contact")
+    np.testing.assert_allclose(series["time"], log["t"], atol=1e-9)
+    force = np.array([v[0] if v else np.nan for v in series["Scalars:scalars"]])
+    np.testing.assert_allclose(force, log["contact_force"], rtol=1e-9, equal_nan=True)
+    wrist = columns(rrd, "/world/arm/link6")["Transform3D:translation"]
+    assert np.ptp(np.array([v[0] for v in wrist]), axis=0).max() > 0.001  # the approach

@@ -18,6 +18,7 @@ from cmffc.cli.session import (
     target_stream,
     warn_first_impact,
     write_csv,
+    write_recording,
     write_session,
 )
 from cmffc.exceptions import ConfigError
@@ -104,6 +105,7 @@ def _cmd_egm(args: argparse.Namespace) -> int:
     report = client.run()
     print_session("egm", report, args)
     write_session(args.out, "egm-client.csv", report)
+    write_recording(args.rerun, built, report, "egm-session")
     return 0 if report.heard else 1
 
 

@@ -155,6 +155,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             sup = built.supervisor
             figure = plot_path(result, sup.path_start, sup.path.duration if sup.path else 0.0)
             save_figure(figure, tmp / f"{name}-path.png")
+    if args.rerun:
+        from cmffc.analysis.recording import record
+
+        print(f"wrote {record(result, built.robot, built.plane, args.rerun, name=name)}")
     summary = summarise(result)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
@@ -433,6 +437,9 @@ def _build_parser() -> argparse.ArgumentParser:
     simu.add_argument("--out", required=True, help="output directory")
     simu.add_argument("--force", action="store_true", help="write into a non-empty directory")
     _plant_option(simu, default=None)
+    simu.add_argument(
+        "--rerun", metavar="FILE.rrd", help="also write a 3-D recording (cmffc[viz]; rerun FILE)"
+    )
     simu.set_defaults(func=_cmd_simulate)
 
     swp = sub.add_parser("sweep", help="run a parameter study (a sweep file) into a Parquet table")

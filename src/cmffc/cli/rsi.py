@@ -24,6 +24,7 @@ from cmffc.cli.session import (
     warn_first_impact,
     with_dt,
     write_csv,
+    write_recording,
     write_session,
 )
 from cmffc.exceptions import ConfigError
@@ -155,6 +156,7 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
             f"next: cmffc identify-tool {args.record_static}"
         )
     write_session(args.out, "rsi-client.csv", report)
+    write_recording(args.rerun, built, report, "rsi-session")
     return 0 if report.heard else 1
 
 

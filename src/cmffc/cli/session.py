@@ -191,6 +191,27 @@ def write_session(out: str | None, name: str, report: Any) -> None:
     )
 
 
+def write_recording(path: str | None, built: Any, report: Any, name: str) -> None:
+    """The session as a rerun recording at ``path`` (``--rerun``), if given."""
+    if not path:
+        return
+    from cmffc.analysis.recording import Trace, record_trace
+
+    k = min(report.cycles, report.t.size)
+    trace = Trace(
+        name,
+        report.t[:k],
+        report.q[:k],
+        report.force[:k],
+        report.position[:k],
+        report.command_position[:k],
+        report.desired_force[:k],
+        report.damping[:k],
+        report.mode[:k],
+    )
+    print(f"wrote {record_trace(trace, built.robot, built.plane, path)}")
+
+
 def warn_first_impact(built: Any, command: str) -> None:
     """Before a session: say when the first impact may exceed the guard's force limit."""
     impact = built.first_impact()
@@ -291,6 +312,11 @@ def session_options(p: argparse.ArgumentParser) -> None:
         "in the kernel (default: 60 %% of the cycle; a process that slept answers slower "
         "than a running one, and with --realtime one that never sleeps is stopped by the "
         "kernel's real-time throttling)",
+    )
+    p.add_argument(
+        "--rerun",
+        metavar="FILE.rrd",
+        help="also write the session as a 3-D recording (cmffc[viz]; open with rerun FILE)",
     )
     p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
     p.add_argument(

@@ -18,6 +18,7 @@ from cmffc.cli.session import (
     target_stream,
     warn_first_impact,
     write_csv,
+    write_recording,
     write_session,
 )
 from cmffc.exceptions import ConfigError
@@ -96,6 +97,7 @@ def _cmd_ur(args: argparse.Namespace) -> int:
     report = session.run()
     print_session("ur", report, args)
     write_session(args.out, "ur-client.csv", report)
+    write_recording(args.rerun, built, report, "ur-session")
     return 0 if report.heard else 1
 
 

@@ -189,6 +189,13 @@ class SessionReport:
     #: an adaptive policy's estimates of the object's Km [N/m] and Bm [N·s/m] (NaN: none)
     stiffness_estimate: np.ndarray = field(default_factory=lambda: np.zeros(0))
     damping_estimate: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: the robot's joint angles [rad], (cycles, n)
+    q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    #: the controller's desired damping per axis and its supervisor's mode
+    damping: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    mode: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U10"))
+    #: the desired force in use [N]
+    desired_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
     targets_applied: int = 0
     targets_rejected: int = 0
     target_error: str = ""
@@ -269,6 +276,10 @@ class RobotCycle:
             status=np.full(cap, "", dtype="<U12"),
             stiffness_estimate=np.full(cap, np.nan),
             damping_estimate=np.full(cap, np.nan),
+            q=np.full((cap, self.robot.n), np.nan),
+            damping=np.full((cap, 6), np.nan),
+            mode=np.full(cap, "", dtype="<U10"),
+            desired_force=np.full(cap, np.nan),
         )
         self.started = False
         self._q, self._t = self.q0.copy(), 0.0
@@ -336,9 +347,13 @@ class RobotCycle:
             report.command_position[k] = self.sent
             report.position[k] = (self.robot.pose(q) if measured is None else measured)[:3, 3]
             report.status[k] = command.status if command is not None else "fault"
+            report.q[k] = q
             if command is not None:
                 report.stiffness_estimate[k] = command.object_stiffness_estimate
                 report.damping_estimate[k] = command.object_damping_estimate
+                report.damping[k] = command.damping
+                report.mode[k] = command.mode
+                report.desired_force[k] = command.desired_force
         report.cycles = k + 1
         return absolute
 

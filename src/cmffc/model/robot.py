@@ -127,6 +127,8 @@ class Robot:
                 "number > 0"
             )
         self.model = pin.Model(model)
+        #: the URDF the model was read from (its meshes), or None (a built model)
+        self.urdf: Path | None = None
         self.name = name or model.name
         self.friction = friction
         self.singular_value_threshold = float(singular_value_threshold)
@@ -201,7 +203,7 @@ class Robot:
                 )
             ids = [model.getJointId(j) for j in locked_joints]
             model = pin.buildReducedModel(model, ids, pin.neutral(model))
-        return cls(
+        robot = cls(
             model,
             tool_frame,
             tool=tool,
@@ -209,6 +211,8 @@ class Robot:
             name=model.name,
             singular_value_threshold=singular_value_threshold,
         )
+        robot.urdf = Path(path)
+        return robot
 
     # ------------------------------------------------------------------ properties
     @property
