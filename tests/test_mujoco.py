@@ -149,10 +149,47 @@ def test_cmffc_critical_on_mujoco_matches_the_pinocchio_plant():
     assert np.mean(g[-20:]) / np.mean(depth) == pytest.approx(built.plane.stiffness, rel=0.01)
 
 
-def test_the_sphere_polishing_job_on_mujoco_meets_the_polishing_targets():
-    built, result = run_on("polish-sphere-ur5", "mujoco")
+CYLINDER = {"object.shape": "cylinder", "object.axis": [1.0, 1.0, 0.0]}
+
+
+@pytest.mark.parametrize(
+    ("job", "changes"),
+    [
+        ("polish-sphere-ur5", {}),
+        ("polish-plane-ur5", {}),
+        ("polish-sphere-panda", {}),
+        ("polish-sphere-ur5", CYLINDER),  # along a helix on a cylinder's side
+    ],
+    ids=["sphere-ur5", "plane-ur5", "sphere-panda", "cylinder-ur5"],
+)
+def test_the_polishing_jobs_on_mujoco_meet_the_polishing_targets(job, changes):
+    built, result = run_on(job, "mujoco", **changes)
     s = built.path_summary(result)
     assert s.force_rms_error <= 0.03 * result.desired_force
     assert s.contact_losses == 0
     assert s.path_error_rms <= 1e-3
     assert s.tool_angle_error_max_deg <= 2.0
+
+
+def test_a_scanned_part_runs_on_mujoco_as_an_hfield_and_ends_at_the_same_force():
+    from pathlib import Path
+
+    from cmffc.scenario import build, load
+
+    spec, folder = load(
+        Path(__file__).parents[1] / "examples" / "heightfield" / "polish-heightfield-ur5.toml"
+    )
+    finals = []
+    for plant in ("pinocchio", "mujoco"):
+        built = build(spec.replace({"simulation.plant": plant}), folder)
+        assert ("<hfield " in built_xml(built)) == (plant == "mujoco")
+        finals.append(built.run().contact_force[-1])
+    # the stroke itself is not held to the polishing targets on MuJoCo's hfield: the
+    # contact spikes where the tool crosses the triangles' edges (docs/plants.md)
+    assert finals[1] == pytest.approx(finals[0], rel=0.01)
+
+
+def built_xml(built) -> str:
+    if built.settings.plant != "mujoco":
+        return ""
+    return mjcf(built.robot, built.plane, timestep=1e-4)

@@ -192,7 +192,7 @@ def record_trace(
     if not out.parent.is_dir():
         raise ConfigError(f"--rerun {str(out)!r}: the folder {str(out.parent)!r} does not exist")
     rec = rr.RecordingStream(f"cmffc-{name or trace.name}")
-    rec.save(out)
+    rec.save(out, default_blueprint=_layout())
     t = trace.t
     times = [rr.TimeColumn("time", duration=t)]
     model, data = robot.model, robot.model.createData()
@@ -245,6 +245,25 @@ def record_trace(
     rec.flush()
     rec.disconnect()
     return out
+
+
+def _layout() -> Any:
+    """The viewer's default layout: the 3-D scene beside force, damping and mode."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="arm, tool and part"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/plots/force", name="force [N]"),
+                rrb.TimeSeriesView(origin="/plots/damping", name="desired damping"),
+                rrb.TimeSeriesView(origin="/plots/mode", name="mode (0 approach, 2 force)"),
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="time"),
+        collapse_panels=True,
+    )
 
 
 def _contact(

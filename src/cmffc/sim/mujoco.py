@@ -37,7 +37,9 @@ own mode stays integrable; the arm's effective mass at the tool is some kilogram
 Unlike Eq. (12), a part that the tool leaves springs back at the rate $K_m/B_m$
 instead of at once. The geometry is the scenario's shape shrunk by the tool sphere's
 radius, so that contact begins when the tool point reaches the nominal surface: a box
-for a plane, a sphere, a capsule for a cylinder (its side is exact). Coulomb's μ is
+for a plane, a sphere, a capsule for a cylinder (its side is exact), and for a scanned
+part an ``hfield`` sampled from its spline every `HFIELD_SPACING` (where MuJoCo's force
+spikes as the tool crosses the triangles' edges: docs/plants.md). Coulomb's μ is
 MuJoCo's elliptic friction cone; with three slide joints instead of one (a part free
 to move along the surface too), the friction drags the light part and it sticks and
 slips (measured: 18 % of Fd RMS and 8 contact losses on the sphere polishing job).
@@ -62,7 +64,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -71,6 +73,7 @@ import pinocchio as pin
 from cmffc.exceptions import ConfigError, ModelError
 from cmffc.model.robot import Robot
 from cmffc.sim.plant import Servo, ServoedArm, _start
+from cmffc.world.heightfield import HeightField
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
 if TYPE_CHECKING:
@@ -317,8 +320,16 @@ def part_mass(stiffness: float, damping: float, timestep: float) -> float:
     return max(PART_MASS, 2.0 * timestep**2 * stiffness, 2.0 * timestep * damping)
 
 
-def _part(surface: Surface, timestep: float, radius: float) -> tuple[str, str]:
-    """The part's body (slide joints, mass, geom) and its contact pair, as MJCF."""
+class _Part(NamedTuple):
+    """The workpiece as MJCF: an asset it needs, its body, its contact pair."""
+
+    asset: str
+    body: str
+    pair: str
+
+
+def _part(surface: Surface, timestep: float, radius: float) -> _Part:
+    """The part's body (slide joint, mass, geom) and its contact pair, as MJCF."""
     if surface.layer_depth is not None:
         raise ConfigError(
             "object: a layered object cannot run on the MuJoCo plant (its spring changes "
@@ -343,11 +354,19 @@ def _part(surface: Surface, timestep: float, radius: float) -> tuple[str, str]:
             f'type="capsule" size="{_f(surface.radius - radius)} {_f(_PART_EXTENT)}" '
             f'quat="{_quat(rotation)}"'
         )
+    elif isinstance(surface, HeightField):
+        return _heightfield(surface, timestep, radius)
     else:
         raise ConfigError(
-            f"object: a {type(surface).__name__} cannot run on the MuJoCo plant yet "
-            "(plane, sphere and cylinder can): use simulation.plant = 'pinocchio'"
+            f"object: a {type(surface).__name__} cannot run on the MuJoCo plant "
+            "(plane, sphere, cylinder and height field can): use simulation.plant = "
+            "'pinocchio'"
         )
+    return _Part("", _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
+
+
+def _part_body(surface: Surface, timestep: float, centre: np.ndarray, geom: str) -> str:
+    """The part's body: its slide joint, mass and geom."""
     km, bm = surface.stiffness, surface.damping
     m = part_mass(km, bm, timestep)
     inertia = m * 1e-4
@@ -360,6 +379,11 @@ def _part(surface: Surface, timestep: float, radius: float) -> tuple[str, str]:
         f'<inertial pos="0 0 0" mass="{_f(m)}" diaginertia="{_v((inertia,) * 3)}"/>'
         f'<geom name="part" {geom} contype="0" conaffinity="0"/></body>'
     )
+    return body
+
+
+def _pair(surface: Surface, timestep: float) -> str:
+    """The tool–part contact pair with the contact's settings."""
     mu = surface.friction
     condim = 3 if mu > 0 else 1
     pair = (
@@ -368,7 +392,35 @@ def _part(surface: Surface, timestep: float, radius: float) -> tuple[str, str]:
         f'solreffriction="{_f(FRICTION_TIME)} 1" '
         f'solimp="{_f(CONTACT_IMPEDANCE)} {_f(CONTACT_IMPEDANCE)} 0.0001 0.5 2"/>'
     )
-    return body, pair
+    return pair
+
+
+#: The spacing [m] at which a height field's spline is sampled for MuJoCo's hfield.
+HFIELD_SPACING = 1e-3
+
+
+def _heightfield(surface: HeightField, timestep: float, radius: float) -> _Part:
+    """A height field's part: the spline sampled on a uniform grid as an hfield."""
+    gu, gv = surface.grid_u, surface.grid_v
+    cols = max(4, round((gu[-1] - gu[0]) / HFIELD_SPACING) + 1)  # MuJoCo's x: along u
+    rows = max(4, round((gv[-1] - gv[0]) / HFIELD_SPACING) + 1)  # y: along v
+    u, v = np.linspace(gu[0], gu[-1], cols), np.linspace(gv[0], gv[-1], rows)
+    h = surface._spline(u, v)  # (cols, rows)
+    low, high = float(h.min()), float(h.max())
+    span = max(high - low, 1e-9)
+    elevation = ((h - low) / span).T  # rows (v) by columns (u), in [0, 1]
+    centre_u, centre_v = 0.5 * (gu[0] + gu[-1]), 0.5 * (gv[0] + gv[-1])
+    frame = np.column_stack((surface.u_axis, surface.v_axis, surface.w_axis))
+    # the geom's frame: at the grid's centre, its z the field's w, its floor at the lowest
+    # height, lowered by the tool sphere's radius (exact where the surface is flat)
+    centre = surface.origin + frame @ np.array([centre_u, centre_v, low - radius])
+    asset = (
+        f'<hfield name="part" nrow="{rows}" ncol="{cols}" '
+        f'size="{_f(0.5 * (gu[-1] - gu[0]))} {_f(0.5 * (gv[-1] - gv[0]))} {_f(span)} 0.01" '
+        f'elevation="{_v(elevation)}"/>'
+    )
+    geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
+    return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
 
 
 def _frame_with_z(z: np.ndarray) -> np.ndarray:
@@ -439,7 +491,9 @@ def mjcf(
         return text + "</body>"
 
     arm = "".join(body(j) for j in children.get(0, []))
-    part, pair = ("", "") if surface is None else _part(surface, timestep, tool_radius)
+    asset, part, pair = (
+        _Part("", "", "") if surface is None else _part(surface, timestep, tool_radius)
+    )
     tendon = "".join(
         f'<fixed name="inertia_{t.body}" armature="{_f(t.armature)}">'
         + "".join(f'<joint joint="{n}" coef="{_f(c)}"/>' for n, c in t.coefficients)
@@ -453,7 +507,8 @@ def mjcf(
         'fusestatic="false" autolimits="false"/>'
         f'<option timestep="{_f(timestep)}" integrator="implicitfast" gravity="{_v(g)}" '
         'cone="elliptic"/>'
-        f"<worldbody>{arm}{part}</worldbody>"
+        + (f"<asset>{asset}</asset>" if asset else "")
+        + f"<worldbody>{arm}{part}</worldbody>"
         + (f"<tendon>{tendon}</tendon>" if tendon else "")
         + (f"<contact>{pair}</contact>" if pair else "")
         + '<sensor><force name="tool_force" site="tool"/>'
