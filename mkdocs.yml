@@ -44,6 +44,8 @@ nav:
   - KUKA RSI on a real robot: rsi.md
   - ABB EGM on a real robot: egm.md
   - Universal Robots over RTDE: ur.md
+  - Two plants, cmffc's and MuJoCo's: plants.md
+  - 3-D recordings with rerun: recordings.md
   - Examples: examples.md
   - Benchmarks: benchmarks.md
   - Architecture: architecture.md

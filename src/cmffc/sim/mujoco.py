@@ -557,10 +557,10 @@ class MujocoModel:
         d.qvel[:] = 0.0
         mj.mj_forward(m, d)
         full = np.zeros((m.nv, m.nv))
-        if hasattr(d, "qM"):  # MuJoCo 3: the sparse matrix is an argument
-            mj.mj_fullM(m, full, d.qM)
-        else:  # MuJoCo 4
+        if int(mj.__version__.split(".")[0]) >= 4:
             mj.mj_fullM(m, d, full)
+        else:  # MuJoCo 3: the sparse matrix is an argument
+            mj.mj_fullM(m, full, d.qM)
         arm: np.ndarray = full[np.ix_(self.arm, self.arm)]
         return arm
 
