@@ -18,6 +18,7 @@ import rerun as rr
 
 
 def main() -> None:
+    """Take the screenshot the command line asks for."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("recording")
     parser.add_argument("out")
