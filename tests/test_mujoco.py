@@ -118,15 +118,17 @@ def test_a_sliding_tool_meets_coulomb_s_friction_with_a_steady_normal_force():
     np.testing.assert_allclose(-along, 0.3 * normal, rtol=0.01)
 
 
-def test_objects_mujoco_cannot_model_are_refused_with_the_reason():
-    from cmffc.exceptions import ConfigError
+@pytest.mark.parametrize("force", [5.0, 30.0])  # within the 1-mm layer, and through it
+def test_a_layered_part_gives_as_its_layers_say(force):
     from cmffc.model.robots.puma560 import QN
-    from cmffc.sim.mujoco import MujocoArm
 
     robot, q0 = puma560(), np.array(QN)
-    layered = Plane(robot.pose(q0)[:3, 3], [0, 0, 1.0], 1e4, 10.0, 1e-3, 1e6, 100.0)
-    with pytest.raises(ConfigError, match=r"layered.*plant = 'pinocchio'"):
-        MujocoArm(robot, layered, q0, 0.001)
+    layered = Plane(robot.pose(q0)[:3, 3], [0, 0, 1.0], 1e4, 50.0, 1e-3, 1e6, 500.0)
+    log = hold_force(robot, layered, q0, force, 1.5)
+    wrench, depth = log[-1]
+    assert wrench[2] == pytest.approx(force, rel=1e-3)
+    assert depth == pytest.approx(layered.depth_for(wrench[2]), rel=0.01)
+    assert (depth > 1e-3) == (force > 10.0)
 
 
 # ------------------------------------------------------------------ scenarios on MuJoCo

@@ -39,7 +39,9 @@ instead of at once. The geometry is the scenario's shape shrunk by the tool sphe
 radius, so that contact begins when the tool point reaches the nominal surface: a box
 for a plane, a sphere, a capsule for a cylinder (its side is exact), and for a scanned
 part an ``hfield`` sampled from its spline every `HFIELD_SPACING` (where MuJoCo's force
-spikes as the tool crosses the triangles' edges: docs/plants.md). Coulomb's μ is
+spikes as the tool crosses the triangles' edges: docs/plants.md). A layered part's
+joint has no spring: its layered law is applied to it as a force each step
+(`_layered_force`), since MuJoCo's joint spring is linear. Coulomb's μ is
 MuJoCo's elliptic friction cone; with three slide joints instead of one (a part free
 to move along the surface too), the friction drags the light part and it sticks and
 slips (measured: 18 % of Fd RMS and 8 contact losses on the sphere polishing job).
@@ -330,11 +332,10 @@ class _Part(NamedTuple):
 
 def _part(surface: Surface, timestep: float, radius: float) -> _Part:
     """The part's body (slide joint, mass, geom) and its contact pair, as MJCF."""
-    if surface.layer_depth is not None:
+    if surface.layer_depth is not None and not isinstance(surface, Plane):
         raise ConfigError(
-            "object: a layered object cannot run on the MuJoCo plant (its spring changes "
-            "at the layer; MuJoCo's joint spring is linear): use simulation.plant = "
-            "'pinocchio'"
+            f"object: a layered {type(surface).__name__} cannot run on the MuJoCo plant "
+            "(layers are modelled on planes): use simulation.plant = 'pinocchio'"
         )
     if isinstance(surface, Plane):
         normal = surface.normal
@@ -366,13 +367,19 @@ def _part(surface: Surface, timestep: float, radius: float) -> _Part:
 
 
 def _part_body(surface: Surface, timestep: float, centre: np.ndarray, geom: str) -> str:
-    """The part's body: its slide joint, mass and geom."""
+    """The part's body: its slide joint, mass and geom.
+
+    A layered part's spring and damper change at the layer, which MuJoCo's linear joint
+    spring cannot do: its joint has none, and `MujocoArm` applies the layered law as a
+    force on it each step (`_layered_force`).
+    """
     km, bm = surface.stiffness, surface.damping
-    m = part_mass(km, bm, timestep)
+    layered = surface.layer_depth is not None
+    m = part_mass(max(km, surface.inner_stiffness), max(bm, surface.inner_damping), timestep)
     inertia = m * 1e-4
     joints = (
-        f'<joint name="part" type="slide" axis="{_v(surface.normal)}" stiffness="{_f(km)}" '
-        f'damping="{_f(bm)}"/>'
+        f'<joint name="part" type="slide" axis="{_v(surface.normal)}" '
+        f'stiffness="{_f(0.0 if layered else km)}" damping="{_f(0.0 if layered else bm)}"/>'
     )
     body = (
         f'<body name="part" pos="{_v(centre)}" gravcomp="1">{joints}'
@@ -421,6 +428,24 @@ def _heightfield(surface: HeightField, timestep: float, radius: float) -> _Part:
     )
     geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
     return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
+
+
+def _layered_force(surface: Surface, q: float, qd: float) -> float:
+    r"""A layered part's spring and damper along its slide [N] at slide q [m], q̇ [m/s].
+
+    The part is pressed in by δ = −q. Within the layer (and above the rest position)
+    the force is $K_m\delta + B_m\dot\delta$; below it, $K_m t + K_2(\delta - t) +
+    B_2\dot\delta$, as `cmffc.world.surfaces.Plane` has it.
+    """
+    depth, rate = -q, -qd
+    layer = surface.layer_depth
+    if layer is not None and depth > layer:
+        return (
+            surface.stiffness * layer
+            + surface.inner_stiffness * (depth - layer)
+            + surface.inner_damping * rate
+        )
+    return surface.stiffness * depth + surface.damping * rate
 
 
 def _frame_with_z(z: np.ndarray) -> np.ndarray:
@@ -633,6 +658,8 @@ class MujocoArm(ServoedArm):
         self._coulomb = None if robot.friction is None else robot.friction
         part = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, "part")
         self._part_axis = None if plane.flat else m.jnt_axis[part]  # a view: written below
+        self._layered = plane.layer_depth is not None
+        self._part_q, self._part_v = int(m.jnt_qposadr[part]), int(m.jnt_dofadr[part])
         super().__init__(
             robot,
             plane,
@@ -661,6 +688,10 @@ class MujocoArm(ServoedArm):
                     np.where(qd < 0.0, friction.coulomb_negative, 0.0),
                 )
             d.qfrc_applied[arm] = applied
+            if self._layered:
+                d.qfrc_applied[self._part_v] = _layered_force(
+                    self.plane, float(d.qpos[self._part_q]), float(d.qvel[self._part_v])
+                )
             mj.mj_step(m, d)
         mj.mj_forward(m, d)  # the sensors at the new state
         return np.concatenate((d.qpos[arm], d.qvel[arm]))
