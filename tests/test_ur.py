@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import itertools
 import os
 import socket
@@ -474,7 +475,17 @@ def test_ur_rtde_io_is_refused_the_registers_cmffc_holds_and_takes_the_upper_ran
             assert line, "cmffc ur ended before it was set up"
         with pytest.raises(RuntimeError):
             rtde_io.RTDEIOInterface(host, False, False)  # ur-rtde's lower range: IN_USE
-        upper = rtde_io.RTDEIOInterface(host, False, True)  # the upper range is free
+        # the refused interface's connection holds the inputs it did get (the standard
+        # outputs' masks) until it is gone, as on a real controller; wait for that
+        gc.collect()
+        give_up, upper = time.monotonic() + 60, None
+        while upper is None:
+            try:
+                upper = rtde_io.RTDEIOInterface(host, False, True)  # the upper range is free
+            except RuntimeError:
+                if time.monotonic() > give_up:
+                    raise
+                time.sleep(0.2)
         assert upper.setStandardDigitalOut(1, True)
         upper.disconnect()
         out, _ = client.communicate(timeout=600)
