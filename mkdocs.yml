@@ -45,6 +45,7 @@ nav:
   - ABB EGM on a real robot: egm.md
   - Universal Robots over RTDE: ur.md
   - Two plants, cmffc's and MuJoCo's: plants.md
+  - Both plants on the whole grid: plants-grid.md
   - 3-D recordings with rerun: recordings.md
   - Examples: examples.md
   - Benchmarks: benchmarks.md
