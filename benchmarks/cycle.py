@@ -2,9 +2,11 @@
 
     python benchmarks/cycle.py --interface egm --seconds 10
     python benchmarks/cycle.py --interface rsi --seconds 10
+    python benchmarks/cycle.py --interface ur --cycle 2 --seconds 10
 
 Records the datagrams a lock-step session gets from the emulated robot (``cmffc
-emulate-rsi``/``emulate-egm`` in its own process, the cmffc-critical press), then feeds
+emulate-rsi``/``emulate-egm``/``emulate-ur`` in its own process, the cmffc-critical
+press; for UR the RTDE data packages' payloads), then feeds
 them again, in the same order, to a fresh cycle of the same scenario in this process and
 times each call: decode, controller step, correction, log and encode, the whole
 ``cycle(datagram)`` that `cmffc.drivers.udp.UdpSession` runs between receiving a packet and
@@ -25,7 +27,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -42,16 +44,32 @@ def _free_port() -> int:
 
 
 def _cli_defaults(interface: str) -> argparse.Namespace:
-    """The command line's defaults of ``cmffc rsi``/``cmffc egm`` (the correction limits)."""
+    """The command line's defaults of ``cmffc rsi|egm|ur`` (the correction limits)."""
     from cmffc.cli.main import _build_parser
 
-    return _build_parser().parse_args([interface, "cmffc-critical"])
+    extra = ["--host", UR_HOST] if interface == "ur" else []
+    return _build_parser().parse_args([interface, "cmffc-critical", *extra])
 
 
-def make_cycle(interface: str, cycle_s: float) -> RobotCycle:
-    """A fresh cycle for the cmffc-critical press, as ``cmffc rsi``/``cmffc egm`` make it."""
+#: The RTDE recipes of the recorded UR session (a replay's cycle takes the same ones).
+_UR_RECIPES: list[Any] = []
+UR_HOST = "127.0.0.78"  # a loopback address of its own: the RTDE ports are fixed
+
+
+def make_cycle(interface: str, cycle_s: float, ur_kind: type | None = None) -> RobotCycle:
+    """A fresh cycle for the cmffc-critical press, as ``cmffc rsi|egm|ur`` make it."""
     built = scenario_at("cmffc-critical", cycle_s)
     limits = correction_limits(_cli_defaults(interface), cycle_s)
+    if interface == "ur":
+        from cmffc.drivers.ur.client import UrCycle, UrForce
+
+        settings = CycleSettings(cycle_s, "pose", limits, lockstep=True)
+        output, inputs = _UR_RECIPES
+        kind = ur_kind or UrCycle
+        return kind(
+            built.controller, built.robot, built.q0, settings, UrForce("base"), output,
+            inputs, lambda: built.supervisor.normal, None, built.target_sink,
+        )  # fmt: skip
     if interface == "egm":
         from cmffc.drivers.egm.client import EgmCycle, EgmForce
 
@@ -74,8 +92,46 @@ def make_cycle(interface: str, cycle_s: float) -> RobotCycle:
     )  # fmt: skip
 
 
+def record_ur(cycle_ms: int, seconds: float) -> tuple[list[bytes], list[bytes]]:
+    """The data packages' payloads (and answers) of a lock-step RTDE session."""
+    from cmffc.drivers.ur.client import RtdeSession, UrCycle
+
+    frequency = round(1000 / cycle_ms)
+    received: list[bytes] = []
+    answers: list[bytes] = []
+
+    class Recording(UrCycle):
+        def __call__(self, payload: bytes) -> bytes | None:
+            answer = super().__call__(payload)
+            received.append(payload)
+            answers.append(b"" if answer is None else answer)
+            return answer
+
+    def make(output: Any, inputs: Any) -> UrCycle:
+        _UR_RECIPES[:] = [output, inputs]
+        return cast(UrCycle, make_cycle("ur", cycle_ms / 1000, Recording))
+
+    emulator = subprocess.Popen(
+        [*CLI, "emulate-ur", "--scenario", "cmffc-critical", "--lockstep", "--host", UR_HOST,
+         "--frequency", str(frequency), "--duration", str(seconds)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        cycle_s = cycle_ms / 1000
+        limits = correction_limits(_cli_defaults("ur"), cycle_s)
+        settings = CycleSettings(cycle_s, "pose", limits, lockstep=True, wait_first=60.0)
+        RtdeSession(UR_HOST, float(frequency), make, settings).run()
+    finally:
+        out, _ = emulator.communicate(timeout=60)
+    if emulator.returncode != 0:
+        raise SystemExit(f"the emulator failed:\n{out}")
+    return received, answers
+
+
 def record(interface: str, cycle_ms: int, seconds: float) -> tuple[list[bytes], list[bytes]]:
     """The datagrams (and answers) of a lock-step session against the emulator."""
+    if interface == "ur":
+        return record_ur(cycle_ms, seconds)
     cycle = make_cycle(interface, cycle_ms / 1000)
     port = _free_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -162,7 +218,7 @@ def parts(interface: str, cycle_ms: int, datagrams: list[bytes]) -> dict[str, li
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--interface", choices=["rsi", "egm"], default="egm")
+    parser.add_argument("--interface", choices=["rsi", "egm", "ur"], default="egm")
     parser.add_argument("--cycle", type=int, default=4, help="cycle [ms]")
     parser.add_argument("--seconds", type=float, default=10.0, help="session length [s]")
     parser.add_argument("--turns", type=int, default=3, help="replays of the recording")
