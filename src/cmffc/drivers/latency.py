@@ -127,7 +127,7 @@ class StepTest:
         self._differences = CommandDifferences(self.dt, self.start[:3, 3], self.start[:3, :3])
 
     def position(self, t: float) -> np.ndarray:
-        """The commanded tool position at ``t`` [s] [m]."""
+        """The commanded tool position [m] at the time ``t`` [s]."""
         r = min(max((t - self.hold) / self.ramp, 0.0), 1.0)
         out: np.ndarray = (
             self.start[:3, 3] + self.step_size * r**3 * (10 - 15 * r + 6 * r * r) * self.axis

@@ -617,9 +617,10 @@ class MujocoArm(ServoedArm):
     Coulomb friction are applied as generalised forces for ``substeps`` MuJoCo steps per
     servo period, and the wrench is MuJoCo's force/torque sensor at the tool site.
 
+    The arguments ``robot``, ``plane``, ``q0``, ``dt``, ``servo``, ``servo_substeps``,
+    ``local_force``, ``command_delay`` and ``sensor_delay`` are those of `ServoedArm`.
+
     Args:
-        robot, plane, q0, dt, servo, servo_substeps, local_force, command_delay,
-            sensor_delay: as for `ServoedArm`.
         substeps: MuJoCo steps per servo period, ≥ 1 (its time step is
             ``dt / servo_substeps / substeps``).
         tool_radius: the tool's contact sphere [m].
