@@ -40,9 +40,9 @@ radius, so that contact begins when the tool point reaches the nominal surface: 
 for a plane, a sphere, a capsule for a cylinder (its side is exact), and for a scanned
 part an ``hfield`` sampled from its spline every `HFIELD_SPACING` (where MuJoCo's force
 spikes as the tool crosses the triangles' edges: docs/plants.md). A layered part's
-joint has no spring: its layered law is applied to it as a force each step
-(`_layered_force`), since MuJoCo's joint spring is linear. Coulomb's μ is
-MuJoCo's elliptic friction cone; with three slide joints instead of one (a part free
+joint has no spring: its layered law (`cmffc.world.surfaces.Surface.spring_force`) is
+applied to it as a force each step, since MuJoCo's joint spring is linear. Coulomb's μ
+is MuJoCo's elliptic friction cone; with three slide joints instead of one (a part free
 to move along the surface too), the friction drags the light part and it sticks and
 slips (measured: 18 % of Fd RMS and 8 contact losses on the sphere polishing job).
 
@@ -371,7 +371,7 @@ def _part_body(surface: Surface, timestep: float, centre: np.ndarray, geom: str)
 
     A layered part's spring and damper change at the layer, which MuJoCo's linear joint
     spring cannot do: its joint has none, and `MujocoArm` applies the layered law as a
-    force on it each step (`_layered_force`).
+    force on it each step (`cmffc.world.surfaces.Surface.spring_force`).
     """
     km, bm = surface.stiffness, surface.damping
     layered = surface.layer_depth is not None
@@ -428,24 +428,6 @@ def _heightfield(surface: HeightField, timestep: float, radius: float) -> _Part:
     )
     geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
     return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
-
-
-def _layered_force(surface: Surface, q: float, qd: float) -> float:
-    r"""A layered part's spring and damper along its slide [N] at slide q [m], q̇ [m/s].
-
-    The part is pressed in by δ = −q. Within the layer (and above the rest position)
-    the force is $K_m\delta + B_m\dot\delta$; below it, $K_m t + K_2(\delta - t) +
-    B_2\dot\delta$, as `cmffc.world.surfaces.Plane` has it.
-    """
-    depth, rate = -q, -qd
-    layer = surface.layer_depth
-    if layer is not None and depth > layer:
-        return (
-            surface.stiffness * layer
-            + surface.inner_stiffness * (depth - layer)
-            + surface.inner_damping * rate
-        )
-    return surface.stiffness * depth + surface.damping * rate
 
 
 def _frame_with_z(z: np.ndarray) -> np.ndarray:
@@ -690,8 +672,9 @@ class MujocoArm(ServoedArm):
                 )
             d.qfrc_applied[arm] = applied
             if self._layered:
-                d.qfrc_applied[self._part_v] = _layered_force(
-                    self.plane, float(d.qpos[self._part_q]), float(d.qvel[self._part_v])
+                # the part is pressed in by -q (its slide's axis is the outward normal)
+                d.qfrc_applied[self._part_v] = self.plane.spring_force(
+                    -float(d.qpos[self._part_q]), -float(d.qvel[self._part_v])
                 )
             mj.mj_step(m, d)
         mj.mj_forward(m, d)  # the sensors at the new state

@@ -150,6 +150,22 @@ class Surface(ABC):
         """The penetration [m] at which the object's spring pushes with ``force`` [N] ≥ 0."""
         return force / self.stiffness
 
+    def spring_force(self, depth: float, rate: float) -> float:
+        r"""The object's law at penetration δ = ``depth`` [m] and δ̇ = ``rate`` [m/s] [N].
+
+        $K_m\delta + B_m\dot\delta$; below a layer t thick (``layer_depth``),
+        $K_m t + K_2(\delta - t) + B_2\dot\delta$. Not clipped: a contact force is this
+        where it is > 0 (`normal_force`), and a part on a spring (MuJoCo's) feels it all.
+        """
+        layer = self.layer_depth
+        if layer is not None and depth > layer:
+            return (
+                self.stiffness * layer
+                + self.inner_stiffness * (depth - layer)
+                + self.inner_damping * rate
+            )
+        return self.stiffness * depth + self.damping * rate
+
     def normal_force(self, position: np.ndarray, velocity: np.ndarray) -> float:
         """Magnitude of the contact force along the local normal [N] (≥ 0).
 
@@ -287,16 +303,7 @@ class Plane(Surface):
         if depth <= 0.0:
             return 0.0
         vx, vy, vz = velocity.tolist()
-        speed = nx * vx + ny * vy + nz * vz
-        layer = self.layer_depth
-        if layer is not None and depth > layer:
-            force = (
-                self.stiffness * layer
-                + self.inner_stiffness * (depth - layer)
-                - self.inner_damping * speed
-            )
-        else:
-            force = self.stiffness * depth - self.damping * speed
+        force = self.spring_force(depth, -(nx * vx + ny * vy + nz * vz))
         return force if force > 0.0 else 0.0
 
     @property
