@@ -33,11 +33,12 @@ def test_realtime_reports_what_the_os_refuses_and_never_fails(monkeypatch):
         realtime.ctypes, "CDLL", lambda *a, **k: (_ for _ in ()).throw(OSError("no libc"))
     )
     warnings = realtime.enter_realtime(0)
-    assert len(warnings) == 3
+    assert len(warnings) == 4
     assert "SCHED_FIFO priority 80 refused" in warnings[0]
     assert "CAP_SYS_NICE" in warnings[0]
     assert "cannot pin the loop to core 0" in warnings[1]
     assert "memory not locked" in warnings[2]
+    assert "transparent huge pages not disabled" in warnings[3]
 
 
 def test_realtime_elsewhere_than_linux_is_a_warning(monkeypatch):

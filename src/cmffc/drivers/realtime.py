@@ -1,6 +1,6 @@
 """``--realtime``: run the driver loop as a real-time process where the OS permits it.
 
-Three things, each tried and reported on its own (Linux; elsewhere each is a warning):
+Four things, each tried and reported on its own (Linux; elsewhere each is a warning):
 
 * **SCHED_FIFO priority** (`os.sched_setscheduler`): the loop preempts every normal
   process the moment its datagram arrives. Needs root or ``CAP_SYS_NICE`` (or an
@@ -11,6 +11,13 @@ Three things, each tried and reported on its own (Linux; elsewhere each is a war
 * **Locked memory** (``mlockall(MCL_CURRENT | MCL_FUTURE)``): no page of the process is
   swapped out or faulted in inside a cycle. Needs ``CAP_IPC_LOCK`` or a large enough
   ``memlock`` limit.
+* **No transparent huge pages** (``prctl(PR_SET_THP_DISABLE)``): the kernel's
+  ``khugepaged`` wakes every 10 s (``scan_sleep_millisecs``) and collapses the process's
+  huge-page-advised memory (numpy advises it for arrays of 4 MB and more, such as a
+  session's preallocated log) into 2-MB pages, stalling the process for tens of ms while
+  it does. Measured on the docs' Benchmarks page: a bare RTDE echo against the UR
+  emulator at 500 Hz had 74 late answers in 30,000 cycles with the collapses and 5
+  without them. Needs no privilege.
 
 Nothing here fails a session: what the OS refuses is returned as a warning to print.
 """
@@ -28,6 +35,7 @@ __all__ = ["DEFAULT_PRIORITY", "enter_realtime"]
 #: watchdogs' 99.
 DEFAULT_PRIORITY = 80
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+_PR_SET_THP_DISABLE = 41  # linux/prctl.h
 
 
 def enter_realtime(cpu: int | None = None, priority: int = DEFAULT_PRIORITY) -> list[str]:
@@ -65,4 +73,15 @@ def enter_realtime(cpu: int | None = None, priority: int = DEFAULT_PRIORITY) -> 
             )
     except (OSError, AttributeError) as e:
         warnings.append(f"--realtime: memory not locked (no mlockall: {e})")
+    try:
+        libc = ctypes.CDLL(libc_name, use_errno=True)
+        if libc.prctl(_PR_SET_THP_DISABLE, 1, 0, 0, 0) != 0:
+            errno = ctypes.get_errno()
+            warnings.append(
+                f"--realtime: transparent huge pages not disabled ({os.strerror(errno)}); "
+                "khugepaged may stall the loop every 10 s (set "
+                "/sys/kernel/mm/transparent_hugepage/enabled to never)"
+            )
+    except (OSError, AttributeError) as e:
+        warnings.append(f"--realtime: transparent huge pages not disabled (no prctl: {e})")
     return warnings
