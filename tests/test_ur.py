@@ -156,6 +156,34 @@ def test_a_program_that_never_runs_ends_the_session_with_a_reason():
 
 
 # ------------------------------------------------------------------ over loopback
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_TIMESTAMPNS is Linux's")
+def test_the_emulator_judges_an_input_by_when_the_kernel_received_it():
+    # the emulator's RTDE thread may read an input package late; the kernel's time stamps
+    # its arrival, which is what a real controller's window sees
+    from cmffc.drivers.udp import timestamped
+    from cmffc.drivers.ur.emulator import kernel_arrival
+
+    server = socket.create_server(("127.0.0.1", 0))
+    sender = socket.create_connection(server.getsockname())
+    receiver, _ = server.accept()
+    try:
+        timestamped(receiver)
+        before = time.perf_counter()
+        sender.sendall(b"input package")
+        time.sleep(0.5)  # the reading thread is late by at least this
+        data, ancillary, _, _ = receiver.recvmsg(100, 64)
+        arrival = kernel_arrival(ancillary)
+        read = time.perf_counter()
+        assert data == b"input package"
+        assert ancillary, "no SO_TIMESTAMPNS data on a TCP read"
+        # 0.25 s of margin: a pause between the two clock readings makes it later
+        assert before <= arrival <= read - 0.25
+        assert kernel_arrival([]) >= read  # no time stamp: the time of the call
+    finally:
+        for s in (sender, receiver, server):
+            s.close()
+
+
 def start_emulator(host: str, *extra: str, duration: float = 5.0) -> subprocess.Popen:
     emulator = subprocess.Popen(
         [*CLI, "emulate-ur", "--host", host, "--duration", str(duration), *extra],

@@ -148,7 +148,8 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     print(f"cmffc emulate-ur: {report.stopped}", flush=True)
     print(
         f"  cycles {report.cycles}, late {report.late}, limited {report.limited}, overruns "
-        f"{report.overruns}, RTDE connections {report.connections}, refused recipes "
+        f"{report.overruns}, on time but seen late by the emulator {report.seen_late}, RTDE "
+        f"connections {report.connections}, refused recipes "
         f"{report.refused_recipes}, scripts not run {report.scripts_ignored}"
     )
     if args.out:

@@ -55,7 +55,7 @@ import pinocchio as pin
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits, apply_correction, correction_between
 from cmffc.drivers.emulation import RawSensor
-from cmffc.drivers.udp import wait_until
+from cmffc.drivers.udp import arrival_time, timestamped, wait_until
 from cmffc.drivers.ur import rtde
 from cmffc.drivers.ur.program import (
     ROBOT_MODE_RUNNING,
@@ -95,6 +95,9 @@ class UrEmulatorSettings:
         host: the address the servers listen on.
         rtde_port: the RTDE port (30004 on a real robot; clients such as ur-rtde assume it).
         window: fraction of the cycle the controller waits for the client's inputs.
+        grace: the further fraction of the cycle the emulator waits for its own RTDE
+            thread to hand over an input package that the kernel received within the
+            window (see "Which answer counts" in the module doc).
         servo_period: period of the robot's own servo [s].
         lockstep: wait for each input package (up to ``lockstep_wait`` [s]) instead of
             keeping a real clock (functional tests that must not depend on the load).
@@ -112,6 +115,7 @@ class UrEmulatorSettings:
     host: str = "127.0.0.1"
     rtde_port: int = rtde.PORT
     window: float = 0.6
+    grace: float = 0.3
     servo_period: float = 0.001
     lockstep: bool = False
     lockstep_wait: float = 30.0
@@ -132,6 +136,9 @@ class UrEmulatorReport:
 
     cycles: int = 0
     late: int = 0
+    #: answers on time by their kernel arrival that the emulator's own RTDE thread handed
+    #: over after the window: the emulator's delay, not the client's (counted apart)
+    seen_late: int = 0
     limited: int = 0
     overruns: int = 0
     connections: int = 0
@@ -173,6 +180,23 @@ class _RawSensor(RawSensor):
         return super().read(t, wrench, pose)
 
 
+def kernel_arrival(ancillary: list[tuple[int, int, bytes]]) -> float:
+    """When the kernel received a read's bytes, on the `time.perf_counter` clock [s].
+
+    From the ``SO_TIMESTAMPNS`` ancillary data of a ``recvmsg`` on a socket that asked
+    for it (`cmffc.drivers.udp.timestamped`; Linux gives it for TCP too); the time of the
+    call where there is none.
+    """
+    wall = arrival_time(ancillary)
+    if wall is None:
+        return time.perf_counter()
+    # the wall clock first: a pause between the two readings makes the arrival later,
+    # never earlier than it was
+    since = time.time() - wall
+    now = time.perf_counter()
+    return min(now, now - since)
+
+
 class _Connection:
     """One RTDE client: its recipes, whether it started, its writes."""
 
@@ -210,6 +234,8 @@ class _Controller:
         #: input packages that carried the program's counter register, in all
         self.updates = 0
         self.last_update = time.perf_counter()
+        #: when the kernel received the newest of them (perf_counter s)
+        self.arrival = self.last_update
         self.outputs: dict[str, Any] = {}
         self.closing = False
         self.sockets: list[socket.socket] = []
@@ -261,16 +287,18 @@ class _Controller:
             self.report.connections += 1
         stream = rtde.Stream()
         sock.settimeout(0.5)
+        timestamped(sock)  # the kernel's arrival time of each read (Linux)
         try:
             while not self.closing and not connection.closed:
                 try:
-                    data = sock.recv(65536)
+                    data, ancillary, _, _ = sock.recvmsg(65536, 64)
                 except TimeoutError:
                     continue
                 if not data:
                     break
+                arrival = kernel_arrival(ancillary)
                 for package in stream.feed(data):
-                    self._handle(connection, package)
+                    self._handle(connection, package, arrival)
         except (OSError, rtde.RtdeError):
             pass
         finally:
@@ -280,7 +308,7 @@ class _Controller:
                     del self.owners[name]
                 self.lock.notify_all()
 
-    def _handle(self, c: _Connection, package: rtde.Package) -> None:
+    def _handle(self, c: _Connection, package: rtde.Package, arrival: float) -> None:
         kind, payload = package.kind, package.payload
         st = self.emulator.settings
         if kind == rtde.REQUEST_PROTOCOL_VERSION:
@@ -306,7 +334,7 @@ class _Controller:
             c.started = False
             c.send(rtde.encode(kind, b"\x01"))
         elif kind == rtde.DATA_PACKAGE:
-            self._take_inputs(c, payload)
+            self._take_inputs(c, payload, arrival)
         elif kind == rtde.TEXT_MESSAGE:
             pass  # a client's log line: a real controller shows it in its log
         else:
@@ -361,7 +389,7 @@ class _Controller:
             self.report.refused_recipes += 1
             c.send(rtde.encode(rtde.SETUP_INPUTS, b"\x00" + rtde.join(types)))
 
-    def _take_inputs(self, c: _Connection, payload: bytes) -> None:
+    def _take_inputs(self, c: _Connection, payload: bytes, arrival: float) -> None:
         recipe = c.inputs.get(payload[0]) if payload else None
         if recipe is None or not c.started:
             c.send(
@@ -375,6 +403,7 @@ class _Controller:
             if program is not None and f"input_int_register_{program.base}" in values:
                 self.updates += 1
                 self.last_update = time.perf_counter()
+                self.arrival = arrival
                 self.lock.notify_all()
 
     def serve_script(self, sock: socket.socket, address: tuple[str, int]) -> None:
@@ -698,14 +727,19 @@ class _Session:
         counter = f"input_int_register_{program.base}"
         wait = st.lockstep_wait if st.lockstep else st.window * st.cycle
         deadline = max(self.next_time, sent) + wait
+        grace = 0.0 if st.lockstep else st.grace * st.cycle
         with c.lock:
             while c.updates == self.seen and not c.program_stopped:
-                remaining = deadline - time.perf_counter()
+                remaining = deadline + grace - time.perf_counter()
                 if remaining <= 0:
                     break
                 c.lock.wait(remaining)
-            fresh = c.updates != self.seen
-            self.seen = c.updates
+            # judged by the kernel's arrival time: one that came after the window waits
+            # for the next cycle, as a real controller's would
+            fresh = c.updates != self.seen and c.arrival <= deadline
+            if fresh:
+                self.seen = c.updates
+                report.seen_late += c.last_update > deadline
             values = dict(c.values)
             stopped = c.program_stopped
         # the watchdog counts the controller's own cycles (in lock-step, its virtual clock)
