@@ -10,12 +10,13 @@ a scenario long enough to keep pressing (cmffc-critical with the duration stretc
 and prints both sides' counts, the late answers per 10,000 cycles and the client's
 response-time percentiles.
 
-``--echo`` puts a bare UDP echo in the client's place: a process that answers each
-packet with a fixed, well-formed answer (the start pose) and does nothing else, under the
-same ``--realtime`` settings. Its response times and late answers are the machine's own
-floor (kernel, scheduler, Python's socket calls): how far the driver is from it is the
-driver's part. ``--busy`` keeps both cores busy with one spinning process each (normal
-priority) during the soak. Not a test.
+``--echo`` puts a bare echo in the client's place: a process that answers each packet
+with a fixed, well-formed answer (the start pose) and does nothing else, under the same
+``--realtime`` settings (for UR, an RTDE session of cmffc's whose cycle decodes the
+package and answers the counter and the start pose). Its response times and late answers
+are the floor of the machine and the emulator (kernel, scheduler, Python's socket calls):
+how far the driver is from it is the driver's part. ``--busy`` keeps both cores busy
+with one spinning process each (normal priority) during the soak. Not a test.
 """
 
 from __future__ import annotations
@@ -29,12 +30,14 @@ import tempfile
 import time
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from cmffc.scenario import cases as paper
 
 CLI = [sys.executable, "-m", "cmffc.cli"]
+UR_HOST = "127.0.0.77"  # a loopback address of its own: the RTDE ports are fixed
 
 
 def _free_port() -> int:
@@ -104,6 +107,58 @@ def echo(interface: str, port: int, seconds: float, realtime: bool, cpu: int) ->
     )
 
 
+def ur_echo(cycle_ms: int, realtime: bool, cpu: int, spin: float | None) -> None:
+    """The UR floor: an RTDE session whose cycle only decodes and answers; prints its times.
+
+    The session is `cmffc ur`'s own (`RtdeSession`: set-up, the servo program, the
+    polling receive, the same ``--spin``), but each data package's answer is the counter
+    and the start pose, packed at once: what is left of the response is the RTDE
+    protocol's decoding and packing, the sockets and the scheduler, without the
+    controller's step.
+    """
+    from cmffc.cli.main import _build_parser
+    from cmffc.cli.session import scenario_at, session_settings
+    from cmffc.drivers.realtime import enter_realtime
+    from cmffc.drivers.ur.client import RtdeSession, UrCycle, UrForce
+    from cmffc.drivers.ur.program import RUNTIME_PLAYING
+
+    spun = [] if spin is None else ["--spin", str(spin)]
+    args = _build_parser().parse_args(["ur", "cmffc-critical", "--host", UR_HOST, *spun])
+    cycle_s = cycle_ms / 1000
+    built = scenario_at("cmffc-critical", cycle_s)
+    settings = session_settings(args, cycle_s, "pose")
+
+    class Echo(UrCycle):
+        def __call__(self, payload: bytes) -> bytes | None:
+            state = self.output.unpack(payload)
+            if int(state["runtime_state"]) != RUNTIME_PLAYING:
+                if self.started:
+                    self.program_ended = "the program stopped"
+                    return None
+                return self.answer(0, self.start_pose)
+            self.started = True
+            self.report.heard = True
+            self.report.cycles += 1
+            self.counter += 1
+            return self.answer(self.counter, self.start_pose)
+
+    def make(output: Any, inputs: Any) -> UrCycle:
+        return Echo(
+            built.controller, built.robot, built.q0, settings, UrForce("base"), output,
+            inputs,
+        )  # fmt: skip
+
+    for warning in enter_realtime(cpu) if realtime else []:
+        print(f"echo: warning: {warning}", flush=True)
+    report = RtdeSession(UR_HOST, round(1000 / cycle_ms), make, settings).run()
+    v = report.times.values[: report.times.count] if report.times.count else np.array([np.nan])
+    p = np.percentile(v, [50, 99, 99.9])
+    print(
+        f"echo: response time: median {p[0]:.0f} us, p99 {p[1]:.0f} us, p99.9 {p[2]:.0f} us, "
+        f"max {np.max(v):.0f} us over {report.times.count} cycles; {report.stopped}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--interface", choices=["rsi", "egm", "ur"], default="rsi")
@@ -111,7 +166,7 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--realtime", action="store_true", help="both sides with --realtime")
     parser.add_argument("--busy", action="store_true", help="keep both cores busy meanwhile")
-    parser.add_argument("--echo", action="store_true", help="a bare UDP echo as the client")
+    parser.add_argument("--echo", action="store_true", help="a bare echo as the client")
     parser.add_argument(
         "--spin", type=float, default=None, metavar="MS", help="the client's --spin [ms]"
     )
@@ -123,7 +178,10 @@ def main() -> None:
     args = parser.parse_args()
     seconds = args.minutes * 60.0
     if args.echo_server:
-        echo(args.interface, args.port, seconds, args.realtime, 1)
+        if args.interface == "ur":
+            ur_echo(args.cycle, args.realtime, 1, args.spin)
+        else:
+            echo(args.interface, args.port, seconds, args.realtime, 1)
         return
     rt = ["--realtime"] if args.realtime else []
     busy = [
@@ -151,7 +209,7 @@ def _ur_soak(
     args: argparse.Namespace, scenario: Path, seconds: float, rt: list[str]
 ) -> tuple[subprocess.CompletedProcess[str], str, str]:
     """The UR soak: the emulated controller serves RTDE, ``cmffc ur`` connects to it."""
-    host = "127.0.0.77"
+    host = UR_HOST
     frequency = str(round(1000 / args.cycle))
     robot = subprocess.Popen(
         [*CLI, "emulate-ur", "--scenario", str(scenario), "--host", host, "--frequency",
@@ -167,6 +225,9 @@ def _ur_soak(
         ready += line
     client_cmd = [*CLI, "ur", str(scenario), "--host", host, "--frequency", frequency,
                   "--cpu", "1", *rt]  # fmt: skip
+    if args.echo:
+        client_cmd = [sys.executable, __file__, "--echo-server", "--interface", "ur",
+                      "--cycle", str(args.cycle), *rt]  # fmt: skip
     if args.spin is not None:
         client_cmd += ["--spin", str(args.spin)]
     client = subprocess.Popen(client_cmd, stdout=subprocess.PIPE, text=True)
@@ -217,7 +278,11 @@ def _print(
     args: argparse.Namespace, robot: subprocess.CompletedProcess[str], first: str, out: str
 ) -> None:
     late = re.search(r"cycles (\d+), late (\d+)", robot.stdout)
-    what = "bare UDP echo" if args.echo else f"cmffc {args.interface}"
+    what = (
+        ("bare RTDE echo" if args.interface == "ur" else "bare UDP echo")
+        if args.echo
+        else f"cmffc {args.interface}"
+    )
     print(
         f"{args.interface.upper()} soak: {what}, {args.cycle} ms cycle, {args.minutes:g} min"
         + (f", {args.mode} corrections" if args.interface == "rsi" else "")
