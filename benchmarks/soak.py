@@ -187,6 +187,7 @@ def main() -> None:
     busy = [
         subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)
     ] if args.busy else []  # fmt: skip
+    before = _cpu_times()
     try:
         with tempfile.TemporaryDirectory() as tmp:
             scenario = Path(tmp) / "long.toml"
@@ -203,6 +204,7 @@ def main() -> None:
         for p in busy:
             p.kill()
     _print(args, robot, first, out)
+    print(_steal(before, _cpu_times()))
 
 
 def _ur_soak(
@@ -272,6 +274,24 @@ def _udp_soak(
     )  # fmt: skip
     out, _ = client.communicate(timeout=120)
     return robot, first, out
+
+
+def _cpu_times() -> list[int]:
+    """The machine's CPU time counters (/proc/stat's first line, in ticks); [] elsewhere."""
+    try:
+        with open("/proc/stat") as f:
+            return [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return []
+
+
+def _steal(before: list[int], after: list[int]) -> str:
+    """The share of the cores' time the hypervisor took during the soak ("steal")."""
+    if len(before) < 8 or len(after) < 8:
+        return "steal time: not known here"
+    spent = [b - a for a, b in zip(before, after, strict=True)]
+    total = sum(spent[:8])  # user nice system idle iowait irq softirq steal
+    return f"steal time: {100 * spent[7] / max(total, 1):.2f} % of the cores during the soak"
 
 
 def _print(
