@@ -35,7 +35,13 @@ page), which the emulator applies as every emulator does.
 reads them. Each cycle the emulator sends its data packages, then waits until ``window``
 of the cycle has passed since they left for an input package from the client that holds
 the program's counter register; without one the cycle is late and the program servoes to
-the registers' last values. In lock-step mode it waits for each input package instead.
+the registers' last values. An input package is judged by when the kernel received it
+(``SO_TIMESTAMPNS`` on the RTDE socket), not by when the emulator's own RTDE thread got
+round to it: a real controller's network stack is not a Python thread. The emulator
+waits ``grace`` of the cycle longer for that thread; a package that arrived in the
+window but was handed over after it counts as on time, and is counted apart
+(``seen_late``), as the emulator's delay. One that arrived after the window waits for the
+next cycle. In lock-step mode it waits for each input package instead.
 """
 
 from __future__ import annotations
