@@ -735,7 +735,15 @@ class _Session:
         deadline = max(self.next_time, sent) + wait
         grace = 0.0 if st.lockstep else st.grace * st.cycle
         with c.lock:
-            while c.updates == self.seen and not c.program_stopped:
+            while not c.program_stopped:
+                if c.updates != self.seen:
+                    if not (st.lockstep and int(c.values[counter]) == 0):
+                        break
+                    # in lock-step, an answer with the counter still 0 answers a package
+                    # from before the program ran (the client reads those it missed while
+                    # it sent the program, and answers the newest): taken as this cycle's
+                    # answer, it would pair every later answer with the package before
+                    self.seen = c.updates
                 remaining = deadline + grace - time.perf_counter()
                 if remaining <= 0:
                     break
