@@ -342,6 +342,63 @@ def test_the_watchdog_stops_the_program_when_the_client_goes_quiet():
     assert "RTDE watchdog: input_int_register_0 not updated" in out
 
 
+def test_in_lockstep_an_answer_from_before_the_program_ran_is_not_the_first_cycle_s():
+    # a client busy sending the program reads the packages it missed and answers the newest,
+    # an idle one, with the counter 0; that answer may arrive after the program's first
+    # package: taken as its answer, every later answer would pair with the package before
+    host = fresh_host()
+    emulator = start_emulator(host, "--wait", "60", "--lockstep", "--frequency", "125")
+    try:
+        sock = socket.create_connection((host, 30004), timeout=10)
+        stream = rtde.Stream()
+        waiting: list = []
+
+        def request(kind, payload=b""):
+            sock.sendall(rtde.encode(kind, payload))
+            while True:
+                for p in stream.feed(sock.recv(65536)):
+                    if p.kind == kind:
+                        return p.payload
+
+        def next_package(timeout):
+            sock.settimeout(timeout)
+            try:
+                while not waiting:
+                    waiting.extend(
+                        p for p in stream.feed(sock.recv(65536)) if p.kind == rtde.DATA_PACKAGE
+                    )
+            except TimeoutError:
+                return None
+            return output.unpack(waiting.pop(0).payload)
+
+        request(rtde.REQUEST_PROTOCOL_VERSION, struct.pack("!H", 2))
+        out_names = ["timestamp", "runtime_state"]
+        reply = request(rtde.SETUP_OUTPUTS, struct.pack("!d", 125.0) + rtde.join(out_names))
+        output = rtde.Recipe(reply[0], tuple(out_names), tuple(rtde.split_names(reply[1:])))
+        names = ["input_int_register_0"] + [f"input_double_register_{i}" for i in range(6)]
+        reply = request(rtde.SETUP_INPUTS, rtde.join(names))
+        inputs = rtde.Recipe(reply[0], tuple(names), tuple(rtde.split_names(reply[1:])))
+        assert request(rtde.START) == b"\x01"
+        with socket.create_connection((host, 30002), timeout=10) as script:
+            script.sendall(program_text(0, 0.008, 0.03, 300, 10).encode())
+        pose = dict(zip(names[1:], Robot().pose, strict=True))
+        first = next_package(30.0)
+        while first is not None and first["runtime_state"] != 2:  # PLAYING
+            first = next_package(30.0)  # the idle packages: not answered
+        assert first is not None, "the program never ran"
+        sock.sendall(inputs.pack({"input_int_register_0": 0, **pose}))  # the stale answer
+        assert next_package(0.5) is None, "the stale answer moved the emulator on a cycle"
+        sock.sendall(inputs.pack({"input_int_register_0": 1, **pose}))  # the first's answer
+        second = next_package(30.0)
+        assert second is not None
+        assert second["timestamp"] == pytest.approx(first["timestamp"] + 0.008)
+        sock.sendall(inputs.pack({"input_int_register_0": -1, **pose}))  # the end
+        sock.close()
+    finally:
+        emulator.kill()
+        emulator.communicate(timeout=60)
+
+
 # ------------------------------------------------------------------ code written by others
 def ur_rtde(module: str):
     """ur-rtde's module (cmffc[ur]); the test is skipped where ur-rtde has no wheel."""
