@@ -41,7 +41,8 @@ round to it: a real controller's network stack is not a Python thread. The emula
 waits ``grace`` of the cycle longer for that thread; a package that arrived in the
 window but was handed over after it counts as on time, and is counted apart
 (``seen_late``), as the emulator's delay. One that arrived after the window waits for the
-next cycle. In lock-step mode it waits for each input package instead.
+next cycle. In lock-step mode it waits for each input package instead; one with the
+counter still 0 answers a package from before the program ran and does not count.
 """
 
 from __future__ import annotations
