@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import gc
 import itertools
 import os
@@ -184,6 +185,15 @@ def test_the_emulator_judges_an_input_by_when_the_kernel_received_it():
             s.close()
 
 
+def rtde_request(sock: socket.socket, stream: rtde.Stream, kind: int, payload: bytes = b""):
+    """Send an RTDE control package and return its reply's payload (others are skipped)."""
+    sock.sendall(rtde.encode(kind, payload))
+    while True:
+        for p in stream.feed(sock.recv(65536)):
+            if p.kind == kind:
+                return p.payload
+
+
 def start_emulator(host: str, *extra: str, duration: float = 5.0) -> subprocess.Popen:
     emulator = subprocess.Popen(
         [*CLI, "emulate-ur", "--host", host, "--duration", str(duration), *extra],
@@ -312,12 +322,7 @@ def test_the_watchdog_stops_the_program_when_the_client_goes_quiet():
         sock = socket.create_connection((host, 30004), timeout=10)
         stream = rtde.Stream()
 
-        def request(kind, payload=b""):
-            sock.sendall(rtde.encode(kind, payload))
-            while True:
-                for p in stream.feed(sock.recv(65536)):
-                    if p.kind == kind:
-                        return p.payload
+        request = functools.partial(rtde_request, sock, stream)
 
         request(rtde.REQUEST_PROTOCOL_VERSION, struct.pack("!H", 2))
         names = ["input_int_register_0"] + [f"input_double_register_{i}" for i in range(6)]
@@ -353,12 +358,7 @@ def test_in_lockstep_an_answer_from_before_the_program_ran_is_not_the_first_cycl
         stream = rtde.Stream()
         waiting: list = []
 
-        def request(kind, payload=b""):
-            sock.sendall(rtde.encode(kind, payload))
-            while True:
-                for p in stream.feed(sock.recv(65536)):
-                    if p.kind == kind:
-                        return p.payload
+        request = functools.partial(rtde_request, sock, stream)
 
         def next_package(timeout):
             sock.settimeout(timeout)
