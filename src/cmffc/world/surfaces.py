@@ -151,7 +151,7 @@ class Surface(ABC):
         return force / self.stiffness
 
     def spring_force(self, depth: float, rate: float) -> float:
-        r"""The object's law at penetration δ = ``depth`` [m] and δ̇ = ``rate`` [m/s] [N].
+        r"""The object's force [N] at penetration δ = ``depth`` [m] and rate δ̇ = ``rate`` [m/s].
 
         $K_m\delta + B_m\dot\delta$; below a layer t thick (``layer_depth``),
         $K_m t + K_2(\delta - t) + B_2\dot\delta$. Not clipped: a contact force is this
