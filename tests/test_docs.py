@@ -60,4 +60,50 @@ def test_every_import_the_docs_show_works():
             for module, names in pattern.findall(page.read_text()):
                 imported = importlib.import_module(module)
                 for name in (n.strip() for n in names.split(",")):
-                    assert hasattr(imported, name), f"{page.name}: from {module} import {name}"
+                    # a submodule is an attribute only once imported: the order of the
+                    # tests (and xdist's split of them) must not decide
+                    found = hasattr(imported, name) or _is_submodule(module, name)
+                    assert found, f"{page.name}: from {module} import {name}"
+
+
+def _is_submodule(module: str, name: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(f"{module}.{name}") is not None
+
+
+def _docstrings():
+    import ast
+
+    for path in sorted((ROOT / "src" / "cmffc").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+                doc = ast.get_docstring(node, clean=False)
+                if doc:
+                    yield path, getattr(node, "lineno", 1), doc
+
+
+def test_no_docstring_puts_a_bracket_right_after_a_bracket():
+    # "[m/s] [N]" and "[m/s][N]" are Markdown reference links to mkdocs-autorefs: the API
+    # pages would show a broken link (and `mkdocs build --strict` fails) instead of two units.
+    # Inline code (``…`` or `…`) is left alone: a command line there may show "[--quick] [-n N]".
+    code = re.compile(r"``.*?``|`[^`\n]*`", re.DOTALL)
+    adjacent = re.compile(r"\][ \t]*\[")
+    found = []
+    for path, line, doc in _docstrings():
+        for match in adjacent.finditer(code.sub("", doc)):
+            start = max(0, match.start() - 30)
+            found.append(
+                f"{path.relative_to(ROOT)}:{line}: …{code.sub('', doc)[start : match.end() + 10]}…"
+            )
+    assert found == [], "\n".join(found)
+
+
+def test_the_bracket_check_sees_units_side_by_side_and_leaves_code_alone():
+    code = re.compile(r"``.*?``|`[^`\n]*`", re.DOTALL)
+    adjacent = re.compile(r"\][ \t]*\[")
+    assert adjacent.search(code.sub("", "δ̇ = ``rate`` [m/s] [N]."))
+    assert adjacent.search(code.sub("", "a rate [m/s][N]"))
+    assert not adjacent.search(code.sub("", "``cmffc benchmark [--quick] [--workers N]``"))
+    assert not adjacent.search(code.sub("", "a rate [m/s] and a force [N]"))
