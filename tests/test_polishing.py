@@ -302,3 +302,89 @@ def test_a_sensor_mounted_above_the_tool_and_turned_keeps_the_polishing_targets(
     assert p.force_rms_error <= 0.03 * 10.0
     assert p.contact_losses == 0
     assert p.tool_angle_error_max_deg <= 2.0
+
+
+def _simulate_for(case: str, duration: float, tmp_path, capsys) -> tuple[str, list[str]]:
+    from cmffc.cli.main import main
+
+    text = paper.scenario_text(case).replace(
+        "duration = 7.5", f"duration = {duration!r}"
+    )
+    file = tmp_path / f"{case}.toml"
+    file.write_text(text)
+    out = tmp_path / "out"
+    assert main(["simulate", str(file), "--out", str(out), "--force"]) == 0
+    printed = capsys.readouterr().out
+    return printed, sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+
+
+def test_a_run_that_ends_before_its_stroke_writes_its_outputs_and_says_so(tmp_path, capsys):
+    # the sphere job ends at 1.3 s, before the stroke starts (it used to end in a
+    # matplotlib traceback from the path figure, writing nothing)
+    printed, files = _simulate_for("polish-sphere-ur5", 1.3, tmp_path, capsys)
+    case = "polish-sphere-ur5"
+    assert files == [f"{case}-path.png", f"{case}.csv", f"{case}.png"]
+    assert "warning: the path was not reached: the run ended at t = 1.296 s" in printed
+    assert "peak_force" in printed  # the summary is printed too
+
+
+def _phases(case: str) -> dict[str, tuple[float, float]]:
+    """The times [s] a full run of ``case`` spends in each phase (approach … after)."""
+    built = build(paper.scenario(case))
+    result = built.run()
+    sup = built.supervisor
+    contact = float(result.t[np.argmax(result.contact_force > 0.0)])
+    start = sup.path_start
+    end = start + sup.path.duration
+    return {
+        "approach": (0.0, contact),
+        "dwell": (contact, start),  # the switch to force control, then the dwell
+        "stroke": (start, end),
+        "after": (end, float(result.t[-1])),  # at rest at the stroke's end
+    }
+
+
+_PHASES: dict[str, dict[str, tuple[float, float]]] = {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["polish-plane-ur5", "polish-sphere-ur5", "polish-sphere-panda"])
+@pytest.mark.parametrize("phase", ["approach", "dwell", "stroke", "after"])
+def test_a_run_ending_in_any_phase_of_a_shipped_job_writes_its_outputs(
+    tmp_path, capsys, case, phase
+):
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from cmffc.cli.main import main
+
+    phases = _PHASES.setdefault(case, _phases(case))
+    low, high = phases[phase]
+    assert high > low + 0.02, phases  # every phase lasts (the job is what it says)
+
+    @settings(max_examples=2, deadline=None, database=None)
+    @given(st.floats(0.05, 0.95))
+    def ends_there(fraction: float) -> None:
+        duration = round(low + fraction * (high - low), 3)
+        if phase == "approach":
+            # a run that cannot reach the part is refused before it runs, naming the keys
+            # (scenario.checks.check_reachable): a clear error, no traceback, no output
+            file = tmp_path / "approach.toml"
+            file.write_text(
+                paper.scenario_text(case).replace("duration = 7.5", f"duration = {duration!r}")
+            )
+            out = tmp_path / "refused"
+            assert main(["simulate", str(file), "--out", str(out)]) == 2
+            err = capsys.readouterr().err
+            assert "after the end of the run (simulation.duration = " in err, err
+            assert not any(p.suffix in (".csv", ".png") for p in out.iterdir())
+            return
+        printed, files = _simulate_for(case, duration, tmp_path, capsys)
+        assert files == [f"{case}-path.png", f"{case}.csv", f"{case}.png"], printed
+        assert "peak_force" in printed
+        reached = phase in ("stroke", "after")
+        assert ("the path was not reached" in printed) == (not reached), printed
+        assert ("the path was cut short" in printed) == (phase == "stroke"), printed
+        assert ("force_rms_error" in printed) == reached, printed
+
+    ends_there()

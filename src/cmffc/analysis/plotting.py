@@ -105,7 +105,8 @@ def plot_force(
         if len(name) <= 3
         else "contact force along the object's normal [N]"
     )
-    ax.set_xlim(result.t[0], result.t[-1])
+    if result.t.size > 1:  # a run stopped at its first sample has no time span
+        ax.set_xlim(result.t[0], result.t[-1])
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     window = _transient(result)
@@ -149,7 +150,8 @@ def plot_damping(result: SimulationResult, ax: Any = None, axis: int | None = No
     unit = "N s/m" if i < 3 else "N m s/rad"
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"damping along {frame} {AXES[i]} [{unit}]")
-    ax.set_xlim(result.t[0], result.t[-1])
+    if result.t.size > 1:  # a run stopped at its first sample has no time span
+        ax.set_xlim(result.t[0], result.t[-1])
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
     return ax
@@ -186,6 +188,20 @@ def plot_path(result: SimulationResult, path_start: float, duration: float) -> A
     """
     plt = _pyplot()
     inside = (result.t >= path_start) & (result.t <= path_start + duration)
+    if np.count_nonzero(inside) < 2:  # the run ended before the stroke: say so, drawn
+        fig = plt.figure(figsize=(9.6, 3.8), layout="constrained")
+        ran = float(result.t[-1]) if len(result.t) else 0.0
+        when = f"at t = {path_start:g} s" if np.isfinite(path_start) else "after the dwell"
+        fig.text(
+            0.5,
+            0.5,
+            f"the path was not reached: the run ended at t = {ran:g} s,\n"
+            f"before the stroke started ({when})",
+            ha="center",
+            va="center",
+        )
+        fig.suptitle(f"{result.name}: the stroke", fontsize=10)
+        return fig
     points = result.position[inside]
     force = result.contact_force[inside]
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
