@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING, Any, cast
 from cmffc.cli.session import (
     correction_limits,
     input_stage,
-    print_session,
     realtime,
     robot_address,
+    run_session,
     scenario_at,
     session_options,
     session_settings,
@@ -19,7 +19,7 @@ from cmffc.cli.session import (
     warn_first_impact,
     write_csv,
     write_recording,
-    write_session,
+    write_report,
 )
 from cmffc.exceptions import ConfigError
 from cmffc.scenario import Built
@@ -102,9 +102,7 @@ def _cmd_egm(args: argparse.Namespace) -> int:
         ),
         robot=robot,
     )
-    report = client.run()
-    print_session("egm", report, args)
-    write_session(args.out, "egm-client.csv", report)
+    report = run_session("egm", client, args, "egm-client.csv", lambda: logic.report, cycle)
     write_recording(args.rerun, built, report, "egm-session")
     return 0 if report.heard else 1
 
@@ -152,27 +150,16 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         flush=True,
     )
     realtime(args, "emulate-egm")
-    report = emulator.run()
-    print(f"cmffc emulate-egm: {report.stopped}")
-    print(
+    report = emulator.run(Path(args.out) / "egm-emulator.csv" if args.out else None)
+    lines = [
+        f"cmffc emulate-egm: {report.stopped}",
         f"  cycles {report.cycles}, late {report.late}, malformed {report.malformed}, "
-        f"other senders {report.others}, limited {report.limited}, overruns {report.overruns}"
-    )
-    if args.out:
-        k = report.cycles
-        write_csv(
-            Path(args.out),
-            "egm-emulator.csv",
-            {
-                "t": report.t[:k],
-                "contact_force": report.force[:k],
-                "actual_x": report.position[:k, 0],
-                "planned_x": report.planned[:k, 0],
-                "planned_y": report.planned[:k, 1],
-                "planned_z": report.planned[:k, 2],
-                "answered": report.answered[:k].astype(float),
-            },
-        )
+        f"other senders {report.others}, limited {report.limited}, overruns {report.overruns}",
+    ]
+    print("\n".join(lines), flush=True)
+    if args.out:  # the finished log replaces the journal
+        write_csv(Path(args.out), "egm-emulator.csv", report.columns())
+    write_report(args.out, "egm-emulator-report.txt", lines)
     return 1 if report.stopped.startswith("EGM communication timeout") else 0
 
 

@@ -19,6 +19,7 @@ from cmffc import __version__
 from cmffc.exceptions import CmffcError, ConfigError
 from cmffc.model.robot import Robot
 from cmffc.outputs import staging
+from cmffc.stopping import exit_status, stop_on_signals
 
 __all__ = ["main"]
 
@@ -145,7 +146,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     impact = built.first_impact()
     if impact is not None and impact.warning():
         print(f"warning: {impact.warning()}", flush=True)
+    print(
+        f"cmffc simulate: {name}, {spec.simulation.duration:g} s at {spec.simulation.dt:g} s "
+        "(Ctrl-C stops it and writes what ran)",
+        flush=True,
+    )
     result = built.run()
+    stopped = result.meta.get("stopped")
+    if stopped:  # Ctrl-C or SIGTERM: what ran is written, as a run that ended there
+        ran = float(result.t[-1]) if len(result.t) else 0.0
+        print(f"warning: the run was {stopped} at t = {ran:g} s; writing what ran", flush=True)
     with staging(out) as tmp:
         result.to_csv(tmp / f"{name}.csv")
         save_figure(result.plot(), tmp / f"{name}.png")
@@ -163,8 +173,28 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
     if spec.path is not None:
-        for key, value in built.path_summary(result).as_dict().items():
-            print(f"{key:24s} {value}")
+        sup = built.supervisor
+        ran = float(result.t[-1]) if len(result.t) else 0.0
+        if not np.any(result.t >= sup.path_start):
+            print(
+                f"warning: the path was not reached: the run ended at t = {ran:g} s, before "
+                "the stroke started"
+                + (
+                    f" (at t = {sup.path_start:g} s)"
+                    if np.isfinite(sup.path_start)
+                    else " (the force mode had not settled)"
+                )
+                + "; lengthen simulation.duration to run it"
+            )
+        else:
+            for key, value in built.path_summary(result).as_dict().items():
+                print(f"{key:24s} {value}")
+            end = sup.path_start + (sup.path.duration if sup.path else 0.0)
+            if ran < end:
+                print(
+                    f"warning: the path was cut short: the run ended at t = {ran:g} s, "
+                    f"{end - ran:.3g} s before the stroke's end; the summary is of what ran"
+                )
     diagnostics = result.diagnostics
     for kind, count in diagnostics.safety_counts.items():
         if count:
@@ -406,6 +436,23 @@ def _cmd_identify_tool(args: argparse.Namespace) -> int:
 
 _MARKER = ".cmffc-output"
 
+#: The commands that a first Ctrl-C or SIGTERM stops in order (`cmffc.stopping`): the
+#: loop ends as its own end does, the log and report are written, and the exit status is
+#: 128 + the signal (130, 143). Every other command stops at once on Ctrl-C (status 130),
+#: leaving no file half-written.
+STOPPABLE = frozenset(
+    {
+        "simulate",
+        "rsi",
+        "egm",
+        "ur",
+        "identify-latency",
+        "emulate-rsi",
+        "emulate-egm",
+        "emulate-ur",
+    }
+)
+
 
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -538,7 +585,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        status: int = args.func(args)
+        if args.command in STOPPABLE:
+            with stop_on_signals() as stop:
+                status: int = args.func(args)
+                if stop.signum is not None:  # stopped in order: the log and report written
+                    status = exit_status(stop.signum)
+        else:
+            status = args.func(args)
     except CmffcError as e:
         print(f"cmffc: error: {e}", file=sys.stderr)
         return 2

@@ -14,9 +14,9 @@ from cmffc.cli.session import (
     correction_limits,
     input_stage,
     pin_cpu,
-    print_session,
     realtime,
     robot_address,
+    run_session,
     scenario_at,
     session_options,
     session_settings,
@@ -25,7 +25,7 @@ from cmffc.cli.session import (
     with_dt,
     write_csv,
     write_recording,
-    write_session,
+    write_report,
 )
 from cmffc.exceptions import ConfigError
 from cmffc.scenario import Built
@@ -145,8 +145,7 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
         ),
         robot=robot,
     )
-    report = client.run()
-    print_session("rsi", report, args)
+    report = run_session("rsi", client, args, "rsi-client.csv", lambda: logic.report, cycle)
     if recorder is not None:
         from cmffc.studies.identify import write_static_log
 
@@ -155,7 +154,6 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
             f"  recorded {recorder.count} readings at standstill into {args.record_static}; "
             f"next: cmffc identify-tool {args.record_static}"
         )
-    write_session(args.out, "rsi-client.csv", report)
     write_recording(args.rerun, built, report, "rsi-session")
     return 0 if report.heard else 1
 
@@ -350,25 +348,17 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         flush=True,
     )
     realtime(args, "emulate-rsi")
-    report = emulator.run()
-    print(f"cmffc emulate-rsi: {report.stopped}")
-    print(
+    report = emulator.run(Path(args.out) / "rsi-emulator.csv" if args.out else None)
+    lines = [
+        f"cmffc emulate-rsi: {report.stopped}",
         f"  cycles {report.cycles}, late {report.late}, stale answers {report.stale}, "
         f"malformed {report.malformed}, limited {report.limited}, "
-        f"overruns {report.overruns}"
-    )
-    if args.out:
-        k = report.cycles
-        write_csv(
-            Path(args.out),
-            "rsi-emulator.csv",
-            {
-                "t": report.t[:k],
-                "contact_force": report.force[:k],
-                "actual_x": report.position[:k, 0],
-                "answered": report.answered[:k].astype(float),
-            },
-        )
+        f"overruns {report.overruns}",
+    ]
+    print("\n".join(lines), flush=True)
+    if args.out:  # the finished log replaces the journal
+        write_csv(Path(args.out), "rsi-emulator.csv", report.columns())
+    write_report(args.out, "rsi-emulator-report.txt", lines)
     return 1 if report.stopped.startswith("RSI timeout") else 0
 
 

@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cmffc.drivers.journal import Journal, format_value
 from cmffc.exceptions import ConfigError
 from cmffc.outputs import staging
 from cmffc.scenario import Built, Scenario, build, load
@@ -27,12 +29,16 @@ __all__ = [
     "print_session",
     "realtime",
     "robot_address",
+    "run_session",
     "scenario_at",
+    "session_journal",
+    "session_lines",
     "session_options",
     "target_stream",
     "warn_first_impact",
     "with_dt",
     "write_csv",
+    "write_report",
     "write_session",
 ]
 
@@ -72,7 +78,7 @@ def write_csv(out: Path, name: str, columns: dict[str, np.ndarray]) -> None:
         writer = csv.writer(fh)
         writer.writerow(list(columns))
         for row in zip(*columns.values(), strict=True):
-            writer.writerow([v if isinstance(v, str) else repr(float(v)) for v in row])
+            writer.writerow([format_value(v) for v in row])
 
 
 def pin_cpu(cpu: int | None) -> None:
@@ -137,58 +143,147 @@ def target_stream(text: str | None) -> Any:
     raise ConfigError(f"--targets {text!r}; use 'stdin' or 'udp:HOST:PORT'")
 
 
-def print_session(command: str, report: Any, args: argparse.Namespace) -> None:
+def session_lines(command: str, report: Any, args: argparse.Namespace) -> list[str]:
     """The end-of-session report every driver prints (counters, response times, targets)."""
-    print(f"cmffc {command}: {report.stopped}")
-    print(f"  {report.counters()}")
-    print(f"  response time: {report.times.summary()}")
+    lines = [
+        f"cmffc {command}: {report.stopped}",
+        f"  {report.counters()}",
+        f"  response time: {report.times.summary()}",
+    ]
     if report.others:
-        print(
+        lines.append(
             f"cmffc {command}: warning: {report.others} datagrams came from other senders "
             f"than the robot ({', '.join(report.other_senders)}) and were not answered; give "
-            "--robot HOST to name the robot on a shared network",
-            flush=True,
+            "--robot HOST to name the robot on a shared network"
         )
     if args.targets:
-        print(
+        lines.append(
             f"  targets applied {report.targets_applied}, rejected {report.targets_rejected}"
             + (f" (last: {report.target_error})" if report.target_error else "")
         )
     if report.limited:
-        print(
+        lines.append(
             f"cmffc {command}: warning: {report.limited} corrections were clipped to the limits "
             f"(per cycle {args.max_speed:g} m/s, total {args.max_correction_mm:g} mm / "
             f"{args.max_correction_deg:g} deg): the robot did not follow the controller "
-            "there; raise --max-speed or --max-correction-mm/-deg if the motion is meant",
-            flush=True,
+            "there; raise --max-speed or --max-correction-mm/-deg if the motion is meant"
         )
     k = min(report.cycles, report.t.size)
     known = np.flatnonzero(np.isfinite(report.stiffness_estimate[:k]))
     if known.size:  # an adaptive policy: what it found of the object, to tune with
         km, bm = report.stiffness_estimate[known[-1]], report.damping_estimate[known[-1]]
-        print(
+        lines.append(
             f"  object estimate (adaptive): Km {km:.4g} N/m, Bm {bm:.4g} N s/m; to tune "
             f"with it: [controller.object_model] stiffness = {km:.4g}, damping = {bm:.4g}"
         )
+    return lines
+
+
+def print_session(command: str, report: Any, args: argparse.Namespace) -> None:
+    """Print the end-of-session report (`session_lines`)."""
+    print("\n".join(session_lines(command, report, args)), flush=True)
+
+
+def run_session(
+    command: str,
+    session: Any,
+    args: argparse.Namespace,
+    log: str,
+    report: Callable[[], Any],
+    seconds: float,
+) -> Any:
+    """Run a driver's ``session`` to its end, by itself or by a signal; returns its report.
+
+    With ``--out`` the log ``log`` is journalled as the session goes
+    (`session_journal`: a crash loses at most its last second). At the end: the
+    end-of-session report is printed, and with ``--out`` the finished log replaces the
+    journal and the report is written beside it as ``<log's stem>-report.txt``.
+
+    Args:
+        command: the subcommand's name in messages (``"egm"``).
+        session: the transport (`cmffc.drivers.udp.UdpSession` or the UR client): it has
+            a ``journal`` attribute and ``run()`` returns the `SessionReport`.
+        args: the command line.
+        log: the log's file name.
+        report: the running session's report (see `session_journal`).
+        seconds: the interface's cycle [s].
+    """
+    session.journal = journal = session_journal(args.out, log, report, seconds)
+    try:
+        done = session.run()
+    finally:
+        if journal is not None:
+            journal.close()  # a crash keeps the rows so far
+    lines = session_lines(command, done, args)
+    print("\n".join(lines), flush=True)
+    write_session(args.out, log, done)
+    write_report(args.out, f"{Path(log).stem}-report.txt", lines)
+    return done
+
+
+def write_report(out: str | None, name: str, lines: list[str]) -> None:
+    """An end-of-session report's ``lines`` as the text file ``name`` in ``out``, if given."""
+    if not out:
+        return
+    with staging(Path(out)) as tmp:
+        (tmp / name).write_text("\n".join(lines) + "\n")
+
+
+#: The columns of a driver session's log (``rsi-client.csv``, ``egm-client.csv``, …).
+SESSION_COLUMNS = (
+    "t",
+    "contact_force",
+    "command_x",
+    "status",
+    "object_stiffness_estimate",
+    "object_damping_estimate",
+)
+
+
+def _session_arrays(report: Any) -> tuple[np.ndarray, ...]:
+    """The report's arrays behind `SESSION_COLUMNS`, in that order."""
+    return (
+        report.t,
+        report.force,
+        report.x_command,
+        report.status,
+        report.stiffness_estimate,
+        report.damping_estimate,
+    )
 
 
 def write_session(out: str | None, name: str, report: Any) -> None:
-    """The session's log as ``name`` (CSV) in ``out``, if given."""
+    """The session's log as ``name`` (CSV) in ``out``, if given (replacing its journal)."""
     if not out:
         return
     k = min(report.cycles, report.t.size)
-    write_csv(
-        Path(out),
-        name,
-        {
-            "t": report.t[:k],
-            "contact_force": report.force[:k],
-            "command_x": report.x_command[:k],
-            "status": report.status[:k],
-            "object_stiffness_estimate": report.stiffness_estimate[:k],
-            "object_damping_estimate": report.damping_estimate[:k],
-        },
-    )
+    arrays = _session_arrays(report)
+    write_csv(Path(out), name, {c: a[:k] for c, a in zip(SESSION_COLUMNS, arrays, strict=True)})
+
+
+def session_journal(
+    out: str | None, name: str, report: Callable[[], Any], seconds: float
+) -> Journal | None:
+    """The log ``name`` in ``out`` written as the session goes (None without ``--out``).
+
+    Args:
+        out: the ``--out`` folder, or None.
+        name: the log's file name (what `write_session` writes at the end).
+        report: the running session's `SessionReport` (read at each write: a session
+            starts a new one), or None before it has one.
+        seconds: the interface's cycle [s] (the journal is flushed every second).
+    """
+    if not out:
+        return None
+
+    def count() -> int:
+        now = report()
+        return 0 if now is None else min(now.cycles, now.t.size)
+
+    def row(k: int) -> tuple[object, ...]:
+        return tuple(a[k] for a in _session_arrays(report()))
+
+    return Journal(Path(out) / name, SESSION_COLUMNS, seconds, count, row)
 
 
 def write_recording(path: str | None, built: Any, report: Any, name: str) -> None:

@@ -10,8 +10,8 @@ from typing import Any, cast
 from cmffc.cli.session import (
     correction_limits,
     input_stage,
-    print_session,
     realtime,
+    run_session,
     scenario_at,
     session_options,
     session_settings,
@@ -19,7 +19,7 @@ from cmffc.cli.session import (
     warn_first_impact,
     write_csv,
     write_recording,
-    write_session,
+    write_report,
 )
 from cmffc.exceptions import ConfigError
 from cmffc.scenario import Built
@@ -94,9 +94,14 @@ def _cmd_ur(args: argparse.Namespace) -> int:
             flush=True,
         ),
     )
-    report = session.run()
-    print_session("ur", report, args)
-    write_session(args.out, "ur-client.csv", report)
+    report = run_session(
+        "ur",
+        session,
+        args,
+        "ur-client.csv",
+        lambda: session.cycle.report if session.cycle else None,
+        cycle,
+    )
     write_recording(args.rerun, built, report, "ur-session")
     return 0 if report.heard else 1
 
@@ -144,29 +149,18 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         )
 
     threading.Thread(target=announce, daemon=True).start()
-    report = emulator.run()
-    print(f"cmffc emulate-ur: {report.stopped}", flush=True)
-    print(
+    report = emulator.run(Path(args.out) / "ur-emulator.csv" if args.out else None)
+    lines = [
+        f"cmffc emulate-ur: {report.stopped}",
         f"  cycles {report.cycles}, late {report.late}, limited {report.limited}, overruns "
         f"{report.overruns}, on time but seen late by the emulator {report.seen_late}, RTDE "
         f"connections {report.connections}, refused recipes "
-        f"{report.refused_recipes}, scripts not run {report.scripts_ignored}"
-    )
-    if args.out:
-        k = report.cycles
-        write_csv(
-            Path(args.out),
-            "ur-emulator.csv",
-            {
-                "t": report.t[:k],
-                "contact_force": report.force[:k],
-                "actual_x": report.position[:k, 0],
-                "target_x": report.target[:k, 0],
-                "target_y": report.target[:k, 1],
-                "target_z": report.target[:k, 2],
-                "answered": report.answered[:k].astype(float),
-            },
-        )
+        f"{report.refused_recipes}, scripts not run {report.scripts_ignored}",
+    ]
+    print("\n".join(lines), flush=True)
+    if args.out:  # the finished log replaces the journal
+        write_csv(Path(args.out), "ur-emulator.csv", report.columns())
+    write_report(args.out, "ur-emulator-report.txt", lines)
     if report.program is None or report.stopped.startswith("RTDE watchdog"):
         return 1
     return 0

@@ -35,7 +35,9 @@ from typing import Protocol, TypeVar
 
 import numpy as np
 
+from cmffc.drivers.journal import Journal
 from cmffc.exceptions import ConfigError
+from cmffc.stopping import STOP, StopRequested
 
 __all__ = [
     "CycleLogic",
@@ -202,6 +204,8 @@ class UdpSession:
         self.ready = threading.Event()
         self.report = cycle.report
         self._peer: tuple[str, int] | None = None
+        #: the session's log as it goes (`cmffc.drivers.journal.Journal`), or None
+        self.journal: Journal | None = None
 
     def _is_robot(self, addr: tuple[str, int]) -> bool:
         """Whether ``addr`` is the session's robot (counting it as another sender if not)."""
@@ -247,7 +251,15 @@ class UdpSession:
         try:
             wait, due = st.wait_first, 0.0
             while True:
-                received = self._receive(sock, wait, due)
+                if STOP.requested:  # Ctrl-C or SIGTERM: end as the robot's silence does
+                    report.stopped = f"{STOP.reason()}: the session ends"
+                    break
+                try:
+                    with STOP.waiting():
+                        received = self._receive(sock, wait, due)
+                except StopRequested as stop:
+                    report.stopped = f"{stop}: the session ends"
+                    break
                 if received is None:
                     report.stopped = (
                         f"no {self.name} packet for {wait:g} s: the robot stopped sending; "
@@ -276,6 +288,8 @@ class UdpSession:
                     continue
                 sock.sendto(answer, addr)
                 report.answered += 1
+                if self.journal is not None:  # after the answer, in the cycle's slack
+                    self.journal.write()
         finally:
             gc.unfreeze()
             if gc_was_on:

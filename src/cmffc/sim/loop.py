@@ -22,6 +22,7 @@ from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
 from cmffc.sim.plant import SampledPlant, Servo, ServoedArm
 from cmffc.sim.results import SimulationResult
+from cmffc.stopping import STOP
 from cmffc.world.surfaces import Surface
 
 __all__ = [
@@ -155,6 +156,7 @@ def run_loop(
     sensor: SensorModel | None = None,
     before_step: Callable[[float], None] | None = None,
     after_sample: Callable[[int], None] | None = None,
+    on_sample: Callable[[SimulationResult, int], None] | None = None,
 ) -> SimulationResult:
     """Run ``controller`` against ``plant`` for ``settings.samples`` samples; log each one.
 
@@ -171,15 +173,22 @@ def run_loop(
             hand it a runtime target).
         after_sample: called with the sample's index once the plant has moved (to keep
             a real clock); it may raise `StopLoop` to end the run after this sample.
+        on_sample: called with the log and the sample's index once the sample is
+            recorded (to write the log as the run goes: `cmffc.drivers.journal`).
 
     Returns:
-        The log; a run ended by `StopLoop` keeps the samples before it, with the
-        reason in ``meta["stopped"]``.
+        The log; a run ended by `StopLoop`, or by a stop signal (`cmffc.stopping`:
+        Ctrl-C or SIGTERM under `stop_on_signals`), keeps the samples before it, with
+        the reason in ``meta["stopped"]``.
     """
     result = SimulationResult.allocate(name, settings.samples, plant.joints, normal)
     if sensor is not None:
         sensor.reset()
     for k in range(settings.samples):
+        if k and STOP.requested:  # Ctrl-C or SIGTERM: the samples so far are the run
+            result = result.head(k)
+            result.meta["stopped"] = STOP.reason()
+            break
         t = k * settings.dt
         m = plant.measure()
         seen, at = m.sensed or (m.wrench, m.pose)  # a delayed sensor reports the past
@@ -197,6 +206,8 @@ def run_loop(
             break
         result.record(k, sample._replace(wrench=m.wrench), command, m.pose, m.contact_force)
         plant.hold(command, t)
+        if on_sample is not None:
+            on_sample(result, k)
         if after_sample is not None:
             try:
                 after_sample(k)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import socket
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -41,12 +42,15 @@ from cmffc.drivers.cycle import CorrectionLimits, apply_correction, correction_b
 from cmffc.drivers.egm.client import pose_from_egm, pose_to_egm
 from cmffc.drivers.egm.messages import MESSAGES, EgmRobot, EgmSensor
 from cmffc.drivers.emulation import Commander, RawSensor
+from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.udp import wait_until
 from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
 from cmffc.sim.loop import Settings, StopLoop, run_loop
 from cmffc.sim.plant import ServoedArm
+from cmffc.sim.results import SimulationResult
 from cmffc.sim.servo import ComputedTorque, ResolvedAcceleration
+from cmffc.stopping import STOP, StopRequested
 from cmffc.world.sensor import SimulatedSensor
 from cmffc.world.surfaces import Surface
 
@@ -121,6 +125,17 @@ class EgmEmulatorReport:
     #: the planned position the controller applied each cycle [m], (cycles, 3)
     planned: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
+    #: the columns of the emulator's log (``egm-emulator.csv``)
+    COLUMNS = ("t", "contact_force", "actual_x", "planned_x", "planned_y", "planned_z", "answered")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The log as `COLUMNS`: s, N, m, m, m, m, 1.0 where the client answered in time."""
+        k = self.cycles
+        arrays = (self.t, self.force, self.position[:, 0], *self.planned.T, self.answered)
+        return {
+            c: np.asarray(a[:k], dtype=float) for c, a in zip(self.COLUMNS, arrays, strict=True)
+        }
+
 
 class EgmEmulator:
     """The robot controller's side of EGM; see the module doc.
@@ -162,8 +177,13 @@ class EgmEmulator:
         self.target, self.settings, self.sensor = target, settings, sensor
         self.ticks = max(1, round(settings.cycle / settings.servo_period))
 
-    def run(self) -> EgmEmulatorReport:
-        """Emulate until the duration ends or the client stays silent too long."""
+    def run(self, log_to: Path | None = None) -> EgmEmulatorReport:
+        """Emulate until the duration ends, the client stays silent too long, or a signal.
+
+        Args:
+            log_to: a CSV file to journal the log into as the run goes
+                (`cmffc.drivers.journal`; the report's `EgmEmulatorReport.columns`).
+        """
         st = self.settings
         report = EgmEmulatorReport()
         period = st.cycle / self.ticks
@@ -183,6 +203,12 @@ class EgmEmulator:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((self.target[0], st.local_port))
         session = _Session(self, sock, report)
+
+        def row(log: SimulationResult, k: int) -> tuple[float, ...]:
+            return (log.t[k], log.contact_force[k], log.position[k, 0], *session.planned[k],
+                    float(session.answered[k]))  # fmt: skip
+
+        journal = None if log_to is None else LoopJournal(log_to, report.COLUMNS, row, st.cycle)
         try:
             log = run_loop(
                 arm,
@@ -192,9 +218,12 @@ class EgmEmulator:
                 name="emulated ABB robot",
                 sensor=raw,
                 after_sample=session.after_sample,
+                on_sample=journal,
             )
         finally:
             sock.close()
+            if journal is not None:
+                journal.close()
         cycles = len(log.t)
         report.cycles, report.t, report.position = cycles, log.t, log.position
         report.force, report.answered = log.contact_force, session.answered[:cycles]
@@ -285,7 +314,11 @@ class _Session:
         self.busy = sent - started
         # the client is judged from when its message left: one the emulator sent late (its
         # own overrun, counted apart) does not shorten the client's window
-        answer = self._take_answer(max(self.next_time, sent) + wait)
+        try:
+            with STOP.waiting():  # a lock-step wait may be long: a signal cuts it short
+                answer = self._take_answer(max(self.next_time, sent) + wait)
+        except StopRequested as stop:
+            raise StopLoop(str(stop)) from None
         if answer is None:
             report.late += 1
             if time.perf_counter() - self.silent_since > st.comm_timeout:

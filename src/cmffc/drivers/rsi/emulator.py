@@ -20,12 +20,14 @@ from __future__ import annotations
 import socket
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits
 from cmffc.drivers.emulation import Commander, RawSensor
+from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.rsi.config import RsiConfig
 from cmffc.drivers.rsi.protocol import PacketError, parse_sensor_packet
 from cmffc.drivers.udp import arrival_time, timestamped, wait_until
@@ -36,7 +38,9 @@ from cmffc.model.spatial import (
 )
 from cmffc.sim.loop import Settings, StopLoop, run_loop
 from cmffc.sim.plant import ServoedArm
+from cmffc.sim.results import SimulationResult
 from cmffc.sim.servo import ComputedTorque, ResolvedAcceleration
+from cmffc.stopping import STOP, StopRequested
 from cmffc.world.sensor import SimulatedSensor
 from cmffc.world.surfaces import Surface
 
@@ -98,6 +102,17 @@ class EmulatorReport:
     force: np.ndarray = field(default_factory=lambda: np.zeros(0))
     position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     answered: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    #: the columns of the emulator's log (``rsi-emulator.csv``)
+    COLUMNS = ("t", "contact_force", "actual_x", "answered")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The log as `COLUMNS`: s, N, m, 1.0 where the client answered in time."""
+        k = self.cycles
+        arrays = (self.t, self.force, self.position[:, 0], self.answered)
+        return {
+            c: np.asarray(a[:k], dtype=float) for c, a in zip(self.COLUMNS, arrays, strict=True)
+        }
 
 
 class RobotEmulator:
@@ -218,8 +233,13 @@ class RobotEmulator:
                 continue
             return correction
 
-    def run(self) -> EmulatorReport:
-        """Emulate until the duration ends or the session times out."""
+    def run(self, log_to: Path | None = None) -> EmulatorReport:
+        """Emulate until the duration ends, the session times out, or a signal.
+
+        Args:
+            log_to: a CSV file to journal the log into as the run goes
+                (`cmffc.drivers.journal`; the report's `EmulatorReport.columns`).
+        """
         st, robot = self.settings, self.robot
         report = EmulatorReport()
         period = st.cycle / self.ticks
@@ -233,11 +253,19 @@ class RobotEmulator:
         timestamped(sock)
         session = _Session(self, sock, report)
         self._warm_up(arm)
+
+        def row(log: SimulationResult, k: int) -> tuple[float, ...]:
+            return (log.t[k], log.contact_force[k], log.position[k, 0], float(session.answered[k]))
+
+        journal = None if log_to is None else LoopJournal(log_to, report.COLUMNS, row, st.cycle)
         try:
             log = run_loop(arm, session, settings, self.plane.normal, name="emulated robot",
-                           sensor=raw, after_sample=session.after_sample)  # fmt: skip
+                           sensor=raw, after_sample=session.after_sample,
+                           on_sample=journal)  # fmt: skip
         finally:
             sock.close()
+            if journal is not None:
+                journal.close()
         cycles = len(log.t)
         report.cycles, report.t, report.position = cycles, log.t, log.position
         report.force, report.answered = log.contact_force, session.answered[:cycles]
@@ -298,7 +326,11 @@ class _Session:
         wait = st.lockstep_wait if st.lockstep else st.window * st.cycle
         # the client is judged from when its packet left: a packet the emulator sent late
         # (its own overrun, counted apart) does not shorten the client's window
-        answer = e._wait_answer(self.sock, ipoc, max(self.next_time, sent) + wait, report)
+        try:
+            with STOP.waiting():  # a lock-step wait may be long: a signal cuts it short
+                answer = e._wait_answer(self.sock, ipoc, max(self.next_time, sent) + wait, report)
+        except StopRequested as stop:
+            raise StopLoop(str(stop)) from None
         if answer is None:
             self.delay, self.in_a_row = self.delay + 1, self.in_a_row + 1
             report.late += 1

@@ -40,11 +40,13 @@ import pinocchio as pin
 from cmffc.control.types import Controller, TargetTaking
 from cmffc.drivers.cycle import CycleSettings, RobotCycle, SessionReport, TargetFeed
 from cmffc.drivers.force import ForceSource, check_frame, wrench_in_base
+from cmffc.drivers.journal import Journal
 from cmffc.drivers.udp import receive_polling
 from cmffc.drivers.ur import rtde
 from cmffc.drivers.ur.program import RUNTIME_PLAYING, program_text
 from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
+from cmffc.stopping import STOP, StopRequested
 from cmffc.world.sensor import Mount
 
 __all__ = ["OUTPUT_NAMES", "RtdeSession", "UrCycle", "UrForce"]
@@ -265,6 +267,8 @@ class RtdeSession:
         self.program = program_text(base, 1.0 / frequency, lookahead, gain, watchdog_hz)
         self.rtde_port, self.script_port, self.on_ready = rtde_port, script_port, on_ready
         self.cycle: UrCycle | None = None
+        #: the session's log as it goes (`cmffc.drivers.journal.Journal`), or None
+        self.journal: Journal | None = None
 
     # ------------------------------------------------------------ set-up
     def _connect(self) -> socket.socket:
@@ -275,6 +279,8 @@ class RtdeSession:
                 sock = socket.create_connection((self.host, self.rtde_port), timeout=2.0)
                 break
             except OSError as e:
+                if STOP.requested:
+                    raise _NoRobot(f"{STOP.reason()} while cmffc waited for the robot") from e
                 if time.perf_counter() > give_up:
                     raise _NoRobot(
                         f"no robot was heard: cannot connect to RTDE at {self.host}:"
@@ -392,7 +398,15 @@ class RtdeSession:
         due = 0.0
         try:
             while True:
-                data = self._receive(sock, st.stop_after, due)
+                if STOP.requested:  # Ctrl-C or SIGTERM: the program is ended below
+                    report.stopped = f"{STOP.reason()}: the session ends"
+                    break
+                try:
+                    with STOP.waiting():
+                        data = self._receive(sock, st.stop_after, due)
+                except StopRequested as stop:
+                    report.stopped = f"{stop}: the session ends"
+                    break
                 if data is None:
                     report.stopped = f"no RTDE package for {st.stop_after:g} s: the session ends"
                     break
@@ -422,6 +436,8 @@ class RtdeSession:
                     continue
                 sock.sendall(answer)
                 report.answered += 1
+                if self.journal is not None:  # after the answer, in the cycle's slack
+                    self.journal.write()
             if cycle.started:
                 with contextlib.suppress(OSError):  # a robot gone needs no ending
                     sock.sendall(cycle.final_answer())  # the program ends

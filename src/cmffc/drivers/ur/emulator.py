@@ -54,6 +54,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -62,6 +63,7 @@ import pinocchio as pin
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits, apply_correction, correction_between
 from cmffc.drivers.emulation import RawSensor
+from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.udp import arrival_time, timestamped, wait_until
 from cmffc.drivers.ur import rtde
 from cmffc.drivers.ur.program import (
@@ -76,7 +78,9 @@ from cmffc.model.robot import Robot
 from cmffc.model.spatial import CartesianReference, CommandDifferences
 from cmffc.sim.loop import Settings, StopLoop, run_loop
 from cmffc.sim.plant import ServoedArm
+from cmffc.sim.results import SimulationResult
 from cmffc.sim.servo import ResolvedAcceleration
+from cmffc.stopping import STOP
 from cmffc.world.sensor import SimulatedSensor
 from cmffc.world.surfaces import Surface
 
@@ -161,6 +165,17 @@ class UrEmulatorReport:
     answered: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     #: the servo target the program applied each cycle [m], (cycles, 3)
     target: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    #: the columns of the emulator's log (``ur-emulator.csv``)
+    COLUMNS = ("t", "contact_force", "actual_x", "target_x", "target_y", "target_z", "answered")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The log as `COLUMNS`: s, N, m, m, m, m, 1.0 where the client answered in time."""
+        k = self.cycles
+        arrays = (self.t, self.force, self.position[:, 0], *self.target.T, self.answered)
+        return {
+            c: np.asarray(a[:k], dtype=float) for c, a in zip(self.COLUMNS, arrays, strict=True)
+        }
 
 
 def rotvec_pose(values: Any) -> np.ndarray:
@@ -540,11 +555,18 @@ class UrEmulator:
         self.ready = threading.Event()
         self.controller: _Controller | None = None
 
-    def run(self) -> UrEmulatorReport:
-        """Serve until the program has servoed for the duration, or it stops."""
+    def run(self, log_to: Path | None = None) -> UrEmulatorReport:
+        """Serve until the program has servoed for the duration, it stops, or a signal.
+
+        Args:
+            log_to: a CSV file to journal the log into as the run goes, from the
+                program's first servo cycle (`cmffc.drivers.journal`; the report's
+                `UrEmulatorReport.columns`).
+        """
         st = self.settings
         report = UrEmulatorReport()
         controller = self.controller = _Controller(self, report)
+        journal: LoopJournal | None = None
         try:
             controller.listen(st.rtde_port, controller.serve_rtde)
             for port in SCRIPT_PORTS:
@@ -570,6 +592,16 @@ class UrEmulator:
             longest = st.duration + st.wait_program + st.lockstep_wait
             settings = Settings(longest, st.cycle, self.ticks)
             raw = session.raw = None if self.sensor is None else _RawSensor(self.sensor)
+
+            def row(log: SimulationResult, k: int) -> tuple[float, ...] | None:
+                first = session.first_servo
+                if first is None or k < first:
+                    return None  # the wait for the first command is not logged
+                return (log.t[k] - log.t[first], log.contact_force[k], log.position[k, 0],
+                        *session.targets[k], float(session.answered[k]))  # fmt: skip
+
+            if log_to is not None:
+                journal = LoopJournal(log_to, report.COLUMNS, row, st.cycle)
             log = run_loop(
                 arm,
                 session,
@@ -578,9 +610,12 @@ class UrEmulator:
                 name="emulated UR robot",
                 sensor=raw,
                 after_sample=session.after_sample,
+                on_sample=journal,
             )
         finally:
             controller.close()
+            if journal is not None:
+                journal.close()
         first = session.first_servo if session.first_servo is not None else len(log.t)
         cycles = len(log.t) - first
         report.waited = first
@@ -659,6 +694,9 @@ class _Session:
                 return True
             if time.perf_counter() > give_up:
                 self.report.stopped = f"no cmffc_servo program arrived in {st.wait_program:g} s"
+                return False
+            if STOP.requested:
+                self.report.stopped = f"{STOP.reason()} before the program arrived"
                 return False
             c.publish(
                 k, self._outputs(state.q, state.qd, state.pose, np.zeros(6), None, RUNTIME_STOPPED)
@@ -746,9 +784,9 @@ class _Session:
                     # answer, it would pair every later answer with the package before
                     self.seen = c.updates
                 remaining = deadline + grace - time.perf_counter()
-                if remaining <= 0:
+                if remaining <= 0 or STOP.requested:
                     break
-                c.lock.wait(remaining)
+                c.lock.wait(min(remaining, 0.1))  # a lock-step wait may be long: a signal ends it
             # judged by the kernel's arrival time: one that came after the window waits
             # for the next cycle, as a real controller's would
             fresh = c.updates != self.seen and c.arrival <= deadline
@@ -757,6 +795,8 @@ class _Session:
                 report.seen_late += c.last_update > deadline
             values = dict(c.values)
             stopped = c.program_stopped
+        if STOP.requested and not fresh:  # Ctrl-C or SIGTERM in the wait: end before it
+            raise StopLoop(STOP.reason())
         # the watchdog counts the controller's own cycles (in lock-step, its virtual clock)
         self.misses = 0 if fresh else self.misses + 1
         if stopped:
