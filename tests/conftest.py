@@ -7,8 +7,15 @@ import warnings
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The suite runs on two xdist workers, and many tests start a client and an emulator of
+# their own: one BLAS thread per process (children inherit it) keeps them from
+# oversubscribing the cores. Only speed depends on it.
+for _threads in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_threads, "1")
+threadpool_limits(limits=1)  # numpy may have been imported before the variables were set
 
 
 @pytest.fixture(scope="module")

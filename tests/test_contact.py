@@ -158,6 +158,9 @@ def test_tune_keeps_the_simulated_peak_below_max_peak_and_writes_a_scenario(tmp_
     assert s.contact_losses == 0
 
 
+# the slower tier (34 s): tune's --max-peak promise is checked fast by
+# test_tune_keeps_the_simulated_peak_below_max_peak
+@pytest.mark.slow
 def test_tune_on_a_stiff_object_slows_the_approach():
     built = build(stiff(1e4))
     result = tune(built)

@@ -145,6 +145,9 @@ def test_the_predicted_peak_follows_the_delay_and_the_simulation():
     assert peaks[0] < peaks[1] < peaks[2]  # more lag, a harder first peak
 
 
+# the slower tier (38 s: tune with delay): the peak it predicts is checked fast in
+# test_the_predicted_peak_follows_the_delay_and_the_simulation
+@pytest.mark.slow
 def test_tune_with_two_samples_of_delay_keeps_its_promises(tmp_path, capsys):
     # the acceptance: Km 1e4 at 10 ms with a 20-ms command delay, through the CLI
     spec = press(

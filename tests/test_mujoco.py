@@ -173,6 +173,7 @@ def test_the_polishing_jobs_on_mujoco_meet_the_polishing_targets(job, changes):
     assert s.tool_angle_error_max_deg <= 2.0
 
 
+@pytest.mark.slow  # the slower tier, 9 s; the three polishing jobs on MuJoCo stay fast
 def test_a_scanned_part_runs_on_mujoco_as_an_hfield_and_ends_at_the_same_force():
     from pathlib import Path
 

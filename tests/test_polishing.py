@@ -307,9 +307,7 @@ def test_a_sensor_mounted_above_the_tool_and_turned_keeps_the_polishing_targets(
 def _simulate_for(case: str, duration: float, tmp_path, capsys) -> tuple[str, list[str]]:
     from cmffc.cli.main import main
 
-    text = paper.scenario_text(case).replace(
-        "duration = 7.5", f"duration = {duration!r}"
-    )
+    text = paper.scenario_text(case).replace("duration = 7.5", f"duration = {duration!r}")
     file = tmp_path / f"{case}.toml"
     file.write_text(text)
     out = tmp_path / "out"

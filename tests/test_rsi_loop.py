@@ -219,6 +219,8 @@ def test_identify_latency_recovers_the_emulator_s_delay_and_bandwidth(tmp_path):
     assert np.ptp(logged["command"]) == pytest.approx(5e-4, rel=1e-3)  # the 0.5-mm step
 
 
+# the slower tier (13 s): a polishing job over RSI is checked fast by the sphere job's test
+@pytest.mark.slow
 def test_the_polishing_job_runs_over_rsi_against_the_emulator(tmp_path):
     # the shipped plane job with a shorter stroke (0.1 m) to keep the test short; the
     # stroke needs more than the default 50-mm total correction
@@ -346,6 +348,7 @@ def test_a_target_stream_on_stdin_drives_the_tool_over_rsi(tmp_path):
     assert force[t >= 1.5].min() > 0.0
 
 
+@pytest.mark.slow  # the slower tier, 10 s; the adaptive estimate is checked fast in test_adaptive
 def test_a_first_contact_over_rsi_estimates_the_object_for_tuning(tmp_path):
     # the docs' way to tune a real robot: press once with the adaptive policy, read the
     # estimate the client prints, put it in [controller.object_model]

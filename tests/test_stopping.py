@@ -99,11 +99,20 @@ def _finish(process: subprocess.Popen) -> str:
     return out
 
 
+SLOW = pytest.mark.slow  # the other pairings of each kind: the slower tier
+
+
 @pytest.mark.parametrize(
     ("interface", "signum"),
-    [("rsi", signal.SIGINT), ("egm", signal.SIGTERM), ("ur", signal.SIGINT),
-     ("rsi", signal.SIGTERM), ("egm", signal.SIGINT), ("ur", signal.SIGTERM)],
-)  # fmt: skip
+    [
+        ("rsi", signal.SIGINT),
+        ("egm", signal.SIGTERM),
+        ("ur", signal.SIGINT),
+        pytest.param("rsi", signal.SIGTERM, marks=SLOW),
+        pytest.param("egm", signal.SIGINT, marks=SLOW),
+        pytest.param("ur", signal.SIGTERM, marks=SLOW),
+    ],
+)
 def test_a_driver_stopped_by_a_signal_writes_its_log_and_report(tmp_path, interface, signum):
     client, emulator = _start(interface, tmp_path)
     journal = tmp_path / "c" / f"{interface}-client.csv"
@@ -134,7 +143,11 @@ def test_a_driver_stopped_by_a_signal_writes_its_log_and_report(tmp_path, interf
 
 @pytest.mark.parametrize(
     ("interface", "signum"),
-    [("rsi", signal.SIGTERM), ("egm", signal.SIGINT), ("ur", signal.SIGTERM)],
+    [
+        ("egm", signal.SIGINT),
+        pytest.param("rsi", signal.SIGTERM, marks=SLOW),
+        pytest.param("ur", signal.SIGTERM, marks=SLOW),
+    ],
 )
 def test_an_emulator_stopped_by_a_signal_writes_its_log_and_report(tmp_path, interface, signum):
     client, emulator = _start(interface, tmp_path)
@@ -157,8 +170,17 @@ def test_an_emulator_stopped_by_a_signal_writes_its_log_and_report(tmp_path, int
     assert "stopped by" in report
 
 
-@pytest.mark.parametrize("side", ["client", "emulator"])
-@pytest.mark.parametrize("interface", ["rsi", "egm", "ur"])
+@pytest.mark.parametrize(
+    ("interface", "side"),
+    [
+        ("egm", "client"),
+        ("rsi", "emulator"),
+        pytest.param("rsi", "client", marks=SLOW),
+        pytest.param("ur", "client", marks=SLOW),
+        pytest.param("egm", "emulator", marks=SLOW),
+        pytest.param("ur", "emulator", marks=SLOW),
+    ],
+)
 def test_after_kill_9_the_journal_holds_all_but_the_last_second(tmp_path, interface, side):
     client, emulator = _start(interface, tmp_path)
     killed, peer = (client, emulator) if side == "client" else (emulator, client)
