@@ -182,6 +182,8 @@ def test_the_object_model_is_what_the_controller_believes():
     assert wrong.damping[-1, 0] > 2 * right.damping[-1, 0]  # Eq. (18) with a 10x stiffer Km
 
 
+# the slower tier: 14 s
+@pytest.mark.slow
 def test_the_contact_benchmark_writes_its_table_report_and_figures(tmp_path, capsys):
     import pandas as pd
 

@@ -289,13 +289,14 @@ def run_egm_pair(
 
 
 def test_client_and_emulator_reproduce_the_simulator_trace_at_4_ms(tmp_path):
-    emulator, code, out, data = run_egm_pair(tmp_path, "cmffc-critical", 5.0)
+    emulator, code, out, data = run_egm_pair(tmp_path, "cmffc-critical", 2.5)
     assert emulator.returncode == 0, emulator.stdout + emulator.stderr
     assert code == 0, out
     assert "late 0," in emulator.stdout
     assert "dropped late 0" in out
     assert "other senders 0" in out
-    reference = simulated(paper.scenario_text("cmffc-critical"), 0.004, 5.0)
+    # 2.5 s: the approach, the contact at 1.6 s, the peak and the settling (0.74 s)
+    reference = simulated(paper.scenario_text("cmffc-critical"), 0.004, 2.5)
     assert data["contact_force"].size == reference.size
     # stated tolerance: 1e-4 N (poses travel as doubles in mm and quaternions)
     assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
@@ -391,6 +392,8 @@ def test_a_negative_spin_is_refused_naming_the_option(command):
     assert "--spin -1" in out.stderr + out.stdout
 
 
+# the slower tier: 5 s; delays over a driver are checked fast over RSI
+@pytest.mark.slow
 def test_a_delayed_egm_session_reproduces_the_simulator_with_the_same_delay(tmp_path):
     path, text = _delayed(tmp_path, 0.008, 0.004)
     emulator, code, out, data = run_egm_pair(tmp_path, str(path), 2.5)
@@ -402,6 +405,8 @@ def test_a_delayed_egm_session_reproduces_the_simulator_with_the_same_delay(tmp_
     assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
 
 
+# the slower tier: 4 s; identify-latency is checked fast over RSI
+@pytest.mark.slow
 def test_identify_latency_over_egm_recovers_the_emulator_s_delay(tmp_path):
     path, _ = _delayed(tmp_path, 0.008, 0.0)
     emulator, code, out, _ = run_egm_pair(
@@ -427,6 +432,8 @@ def test_the_force_sign_and_frame_of_measured_force():
         EgmForce(sign=2.0)
 
 
+# the slower tier: 6 s; recordings are checked fast in test_recording
+@pytest.mark.slow
 def test_a_session_s_rerun_recording_holds_its_log(tmp_path):
     pytest.importorskip("rerun", reason="recordings need cmffc[viz]")
     from test_recording import columns

@@ -144,13 +144,14 @@ def run_pair(
 
 def test_client_and_emulator_reproduce_the_simulator_trace_at_12_ms(tmp_path):
     emulator, code, out, data = run_pair(
-        tmp_path, "cmffc-critical", CONFIG_PATH, 12, "absolute", 5.0
+        tmp_path, "cmffc-critical", CONFIG_PATH, 12, "absolute", 2.5
     )
     assert emulator.returncode == 0, emulator.stdout + emulator.stderr
     assert code == 0, out
     assert "late 0," in emulator.stdout
     assert "dropped late 0" in out
-    reference = simulated(paper.scenario_text("cmffc-critical"), 0.012, 5.0)
+    # 2.5 s: the approach, the contact at 1.6 s, the peak and the settling (0.74 s)
+    reference = simulated(paper.scenario_text("cmffc-critical"), 0.012, 2.5)
     assert data["contact_force"].size == reference.size
     # stated tolerance: 1e-4 N (numbers travel as text with 6 decimals of mm and N)
     assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
@@ -282,6 +283,8 @@ def test_the_sphere_job_runs_over_rsi_turning_the_tool_with_the_normal(tmp_path)
     assert travel == pytest.approx(0.25 * np.sin(0.1 / 0.25), abs=0.003)
 
 
+# the slower tier: 25 s; the client's compensation of a raw reading is checked fast over RTDE
+@pytest.mark.slow
 def test_a_raw_sensor_over_rsi_is_tared_and_gravity_compensated_by_the_client(tmp_path):
     # the emulator sends what the scenario's sensor reads (tool frame, 1.5-kg tool, noise);
     # the client tares, compensates and filters it as the scenario's [sensor] says
@@ -313,6 +316,8 @@ def test_a_raw_sensor_over_rsi_is_tared_and_gravity_compensated_by_the_client(tm
     assert errors["raw"] > 10.0 * errors["compensated"]
 
 
+# the slower tier: 15 s; targets are checked fast in test_targets and test_polishing
+@pytest.mark.slow
 def test_a_target_stream_on_stdin_drives_the_tool_over_rsi(tmp_path):
     import json
 
@@ -406,6 +411,8 @@ def test_a_client_that_never_hears_a_robot_fails():
     assert "no robot was heard" in out.stdout
 
 
+# the slower tier: 5 s
+@pytest.mark.slow
 def test_relative_corrections_give_the_same_physics(tmp_path):
     emulator, _code, _out, data = run_pair(
         tmp_path, "cmffc-critical", CONFIG_PATH, 12, "relative", 3.0
@@ -747,6 +754,8 @@ def test_a_static_log_recorded_over_rsi_identifies_the_tool(tmp_path):
     assert np.linalg.norm(fit.tool.center_of_mass - tool.center_of_mass) <= 0.002
 
 
+# the slower tier: 4 s
+@pytest.mark.slow
 def test_record_static_holds_the_robot_and_writes_the_log(tmp_path):
     log = tmp_path / "static.csv"
     emulator, code, out, data = run_pair(

@@ -227,12 +227,13 @@ def run_ur_pair(
 def test_client_and_emulator_reproduce_the_simulator_trace(tmp_path, frequency):
     cycle = 1.0 / frequency
     freq = ("--frequency", str(frequency))
-    emulator, out, client, data = run_ur_pair(tmp_path, "cmffc-critical", 5.0, extra=freq)
+    emulator, out, client, data = run_ur_pair(tmp_path, "cmffc-critical", 2.5, extra=freq)
     assert emulator.returncode == 0, out
     assert client.returncode == 0, client.stdout + client.stderr
     assert "late 0," in out
     assert "dropped late 0" in client.stdout
-    reference = simulated(paper.scenario_text("cmffc-critical"), cycle, 5.0)
+    # 2.5 s: the approach, the contact at 1.6 s, the peak and the settling (0.74 s)
+    reference = simulated(paper.scenario_text("cmffc-critical"), cycle, 2.5)
     assert data["contact_force"].size == reference.size
     # stated tolerance: 1e-4 N (poses travel as doubles: m and rotation vectors)
     assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
@@ -271,6 +272,8 @@ def test_the_raw_reading_in_ft_raw_wrench_is_compensated_by_the_client(tmp_path)
     assert force[t >= 1.5].min() > 0.0
 
 
+# the slower tier: 2.5 s; identify-latency is checked fast over RSI
+@pytest.mark.slow
 def test_identify_latency_over_rtde_recovers_the_emulator_s_delay(tmp_path):
     path, _ = _delayed(tmp_path, 0.008, 0.0)
     host = fresh_host()
