@@ -363,8 +363,10 @@ def session_settings(
     """
     from cmffc.drivers.cycle import CycleSettings
 
-    if polling:
-        more["spin"] = spin_seconds(args, cycle)
+    if polling:  # in lock-step the robot waits for each answer: nothing to be early for,
+        # and a client that polls only takes the core its peer needs (tests run in pairs)
+        spin = spin_seconds(args, cycle)
+        more["spin"] = 0.0 if args.lockstep else spin
     return CycleSettings(
         cycle,
         mode,
