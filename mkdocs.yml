@@ -50,6 +50,7 @@ nav:
   - Examples: examples.md
   - Benchmarks: benchmarks.md
   - Architecture: architecture.md
+  - Contributing (tests and CI): contributing.md
   - API reference:
       - Model: reference/model.md
       - World: reference/world.md

@@ -8,7 +8,14 @@ from cmffc.drivers.cycle import CorrectionLimits, apply_correction
 from cmffc.model.spatial import CartesianReference, CommandDifferences, JointReference
 from cmffc.world.sensor import SimulatedSensor
 
-__all__ = ["Commander", "RawSensor"]
+__all__ = ["Commander", "RawSensor", "log_columns"]
+
+
+def log_columns(
+    names: tuple[str, ...], arrays: tuple[np.ndarray, ...], cycles: int
+) -> dict[str, np.ndarray]:
+    """An emulator's log for its CSV file: the first ``cycles`` of each array, as floats."""
+    return {c: np.asarray(a[:cycles], dtype=float) for c, a in zip(names, arrays, strict=True)}
 
 
 class RawSensor:

@@ -41,7 +41,7 @@ from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits, apply_correction, correction_between
 from cmffc.drivers.egm.client import pose_from_egm, pose_to_egm
 from cmffc.drivers.egm.messages import MESSAGES, EgmRobot, EgmSensor
-from cmffc.drivers.emulation import Commander, RawSensor
+from cmffc.drivers.emulation import Commander, RawSensor, log_columns
 from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.udp import wait_until
 from cmffc.exceptions import ConfigError
@@ -130,11 +130,8 @@ class EgmEmulatorReport:
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log as `COLUMNS`: s, N, m, m, m, m, 1.0 where the client answered in time."""
-        k = self.cycles
         arrays = (self.t, self.force, self.position[:, 0], *self.planned.T, self.answered)
-        return {
-            c: np.asarray(a[:k], dtype=float) for c, a in zip(self.COLUMNS, arrays, strict=True)
-        }
+        return log_columns(self.COLUMNS, arrays, self.cycles)
 
 
 class EgmEmulator:

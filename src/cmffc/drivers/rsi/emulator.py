@@ -26,7 +26,7 @@ import numpy as np
 
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits
-from cmffc.drivers.emulation import Commander, RawSensor
+from cmffc.drivers.emulation import Commander, RawSensor, log_columns
 from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.rsi.config import RsiConfig
 from cmffc.drivers.rsi.protocol import PacketError, parse_sensor_packet
@@ -108,11 +108,8 @@ class EmulatorReport:
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log as `COLUMNS`: s, N, m, 1.0 where the client answered in time."""
-        k = self.cycles
         arrays = (self.t, self.force, self.position[:, 0], self.answered)
-        return {
-            c: np.asarray(a[:k], dtype=float) for c, a in zip(self.COLUMNS, arrays, strict=True)
-        }
+        return log_columns(self.COLUMNS, arrays, self.cycles)
 
 
 class RobotEmulator:

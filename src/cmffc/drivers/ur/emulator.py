@@ -62,7 +62,7 @@ import pinocchio as pin
 
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits, apply_correction, correction_between
-from cmffc.drivers.emulation import RawSensor
+from cmffc.drivers.emulation import RawSensor, log_columns
 from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.udp import arrival_time, timestamped, wait_until
 from cmffc.drivers.ur import rtde
@@ -171,11 +171,8 @@ class UrEmulatorReport:
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log as `COLUMNS`: s, N, m, m, m, m, 1.0 where the client answered in time."""
-        k = self.cycles
         arrays = (self.t, self.force, self.position[:, 0], *self.target.T, self.answered)
-        return {
-            c: np.asarray(a[:k], dtype=float) for c, a in zip(self.COLUMNS, arrays, strict=True)
-        }
+        return log_columns(self.COLUMNS, arrays, self.cycles)
 
 
 def rotvec_pose(values: Any) -> np.ndarray:
