@@ -306,3 +306,26 @@ def test_run_loop_ends_after_the_sample_in_which_the_signal_came():
     assert result.t.size == 100  # sample 99 done and logged, no sample after it
     assert result.meta["stopped"] == "stopped by SIGINT (Ctrl-C)"
     assert np.all(np.isfinite(result.contact_force))
+
+
+def test_a_journal_file_holds_whole_rows_at_every_moment(tmp_path):
+    # what a kill -9 at any point would leave: whole lines, at most a second's rows behind
+    from cmffc.drivers.journal import Journal
+
+    path = tmp_path / "log.csv"
+    journal = Journal(path, ("t", "contact_force", "status"), cycle=0.004)  # 250 rows a flush
+    for k in range(1000):
+        journal.append((k * 0.004, 1.0 / 3.0 + k, "force" if k % 2 else "approach, then x"))
+        text = path.read_bytes().decode()
+        assert text.endswith("\r\n")
+        rows = text.count("\r\n") - 1
+        assert k + 1 - rows < journal.flush_every  # behind by less than a second's rows
+    journal.close()
+    import csv
+
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "contact_force", "status"]
+    assert len(rows) == 1001
+    assert float(rows[8][1]) == 1.0 / 3.0 + 7  # repr(float): read back exactly
+    assert rows[1][2] == "approach, then x"  # quoted as the csv module writes it

@@ -13,10 +13,12 @@ whole.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 __all__ = ["Journal", "LoopJournal", "format_value"]
 
@@ -52,38 +54,53 @@ class Journal:
         #: the rows written so far
         self.written = 0
         self._unflushed = 0
-        self._file: IO[str] | None = path.open("w", newline="")
-        self._writer = csv.writer(self._file)
+        # rows wait in memory and go to the file whole, in one write(2) each second: a
+        # process killed at any point leaves whole lines (a buffered file object would
+        # flush whenever its buffer filled, in the middle of a row)
+        self._buffer = io.StringIO()
+        self._writer = csv.writer(self._buffer)  # the lines of write_csv: "\r\n"
+        self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self._writer.writerow(header)
-        self._file.flush()
+        self.flush()
 
     def append(self, cells: Sequence[object]) -> None:
         """Write one row; flush once a second's rows wait."""
-        fh = self._file
-        if fh is None:
+        if self._fd is None:
             return
         self._writer.writerow([format_value(v) for v in cells])
         self.written += 1
         self._unflushed += 1
         if self._unflushed >= self.flush_every:
-            fh.flush()
-            self._unflushed = 0
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the waiting rows to the kernel, whole, in one write."""
+        if self._fd is None:
+            return
+        data = self._buffer.getvalue().encode()
+        view = memoryview(data)
+        while view:  # a regular file takes it in one call; a short write is resumed
+            view = view[os.write(self._fd, view) :]
+        self._buffer.seek(0)
+        self._buffer.truncate()
+        self._unflushed = 0
 
     def write(self) -> None:
         """Append the rows ``count`` says were recorded since the last call."""
         if self.count is None or self.row is None:
             return
         end = self.count()
-        while self.written < end and self._file is not None:
+        while self.written < end and self._fd is not None:
             self.append(self.row(self.written))
 
     def close(self) -> None:
         """Write what is left and close the file (the finished log may then replace it)."""
-        if self._file is None:
+        if self._fd is None:
             return
         self.write()
-        self._file.close()
-        self._file = None
+        self.flush()
+        os.close(self._fd)
+        self._fd = None
 
 
 class LoopJournal:
