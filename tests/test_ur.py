@@ -169,6 +169,17 @@ def test_the_emulator_judges_an_input_by_when_the_kernel_received_it():
     receiver, _ = server.accept()
     try:
         timestamped(receiver)
+        # Linux turns receive time stamps on for the whole stack in a deferred work item
+        # (net_enable_timestamp): a segment that arrives right after the first socket
+        # asks may come without one. Wait until a probe comes stamped, as the emulator's
+        # sockets are long before a client's first package.
+        for _ in range(200):
+            sender.sendall(b"probe")
+            probe, stamped, _, _ = receiver.recvmsg(100, 64)
+            assert probe == b"probe"
+            if stamped:
+                break
+            time.sleep(0.01)
         before = time.perf_counter()
         sender.sendall(b"input package")
         time.sleep(0.5)  # the reading thread is late by at least this
