@@ -127,6 +127,15 @@ def _check_out(out: Path, force: bool) -> None:
     (out / _MARKER).write_text("written by cmffc; cmffc may overwrite files here\n")
 
 
+def _say_part_notes(surface: object) -> None:
+    """Print what was fixed in a mesh part's file while reading it, one warning each."""
+    from cmffc.world.mesh import MeshSurface
+
+    if isinstance(surface, MeshSurface):
+        for note in surface.notes:
+            print(f"warning: {note}", flush=True)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cmffc.analysis.metrics import summarise
     from cmffc.analysis.plotting import save_figure
@@ -143,6 +152,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.plant is not None:
         spec = spec.replace({"simulation.plant": args.plant}, "--plant")
     built = build(spec, folder)
+    _say_part_notes(built.plane)
     impact = built.first_impact()
     if impact is not None and impact.warning():
         print(f"warning: {impact.warning()}", flush=True)

@@ -25,7 +25,7 @@ from cmffc.model.robots import load_robot
 from cmffc.model.robots.named import ARMS
 from cmffc.model.spatial import abc_to_rotation
 from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
-from cmffc.scenario.objects import path_of, task_rotation, workpiece
+from cmffc.scenario.objects import approach_distance, path_of, task_rotation, workpiece
 from cmffc.scenario.policies import (
     IMPACT_MARGIN,
     FirstImpact,
@@ -260,7 +260,8 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
     approach = Approach414(start, direction, a.speed, a.ramp_time)
     _check_frames(scenario, plane)
     force = 10.0 * scenario.controller.desired_force
-    check_reachable(robot, q0, approach, scenario, plane.depth_for(force))
+    gap = approach_distance(scenario, plane, start[:3, 3])
+    check_reachable(robot, q0, approach, scenario, plane.depth_for(force), gap)
     resolved = scenario
     if scenario.controller.damping_policy == "tuned":  # the design's gains, written in
         resolved = with_design(scenario, tuned_design(scenario, robot, q0, approach, plane))

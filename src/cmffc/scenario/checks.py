@@ -10,6 +10,7 @@ from cmffc.control.references import Approach414
 from cmffc.exceptions import ConfigError, SingularityError
 from cmffc.model.robot import Robot
 from cmffc.scenario.schema import Scenario
+from cmffc.scenario.shapes import MeshSpec
 from cmffc.sim.loop import Settings
 from cmffc.sim.servo import servo_gains
 from cmffc.world.surfaces import Surface
@@ -47,7 +48,12 @@ def check_force_axes(scenario: Scenario, normal: np.ndarray) -> None:
 
 
 def check_reachable(
-    robot: Robot, q0: np.ndarray, approach: Approach414, scenario: Scenario, depth: float
+    robot: Robot,
+    q0: np.ndarray,
+    approach: Approach414,
+    scenario: Scenario,
+    depth: float,
+    distance: float | None = None,
 ) -> None:
     """The approach must touch the object in time, along a path the arm can follow.
 
@@ -57,22 +63,29 @@ def check_reachable(
         approach: the approach motion.
         scenario: for the key names and the run's duration.
         depth: how far past the surface the path is followed [m].
+        distance: the gap from the start to the surface along the approach [m]; None:
+            ``object.distance`` (a mesh part has none: give the first hit's).
 
     Raises:
         ConfigError: contact after the end of the run, a singular pose or a joint limit on
             the way.
     """
     obj, sim = scenario.object, scenario.simulation
-    contact_time = approach.time_to_travel(obj.distance)
+    if distance is None:
+        if isinstance(obj, MeshSpec):
+            raise ConfigError("check_reachable: a mesh part has no object.distance; give distance")
+        distance = obj.distance
+    place = "object.position" if isinstance(obj, MeshSpec) else "object.distance"
+    contact_time = approach.time_to_travel(distance)
     if contact_time >= sim.duration:
         raise ConfigError(
-            f"the approach reaches the object (object.distance = {obj.distance} m) at "
+            f"the approach reaches the object ({place}: {distance:.4g} m away) at "
             f"t = {contact_time:.2f} s, after the end of the run (simulation.duration = "
             f"{sim.duration} s): lengthen the run, speed up or move the object closer"
         )
     q = q0.copy()
     lo, hi = robot.lower_limits, robot.upper_limits
-    for travel in np.linspace(0.0, obj.distance + depth, 50):
+    for travel in np.linspace(0.0, distance + depth, 50):
         target = approach.start + travel * approach.direction
         for _ in range(3):  # Newton steps of closed-loop inverse kinematics
             try:
@@ -86,7 +99,7 @@ def check_reachable(
             joint = int(np.flatnonzero((q < lo) | (q > hi))[0]) + 1
             raise ConfigError(
                 f"the approach path leaves joint {joint}'s limits {travel * 1000:.1f} mm from "
-                "the start: choose another robot.q0_deg, object.direction or object.distance"
+                f"the start: choose another robot.q0_deg, object.direction or {place}"
             )
 
 

@@ -9,12 +9,14 @@ import numpy as np
 from cmffc.control.paths import CirclePath, LinePath, WaypointPath, raster
 from cmffc.control.paths import Path as Path_
 from cmffc.exceptions import ConfigError
+from cmffc.model.spatial import abc_to_rotation
 from cmffc.scenario.schema import Scenario
-from cmffc.scenario.shapes import HeightFieldSpec
+from cmffc.scenario.shapes import HeightFieldSpec, MeshSpec
 from cmffc.world.heightfield import HeightField, load_heightfield
+from cmffc.world.mesh import LoadedMesh, MeshSurface, load_mesh, placed
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
-__all__ = ["path_of", "task_rotation", "workpiece"]
+__all__ = ["approach_distance", "path_of", "task_rotation", "workpiece"]
 
 
 def task_rotation(scenario: Scenario, normal: np.ndarray) -> np.ndarray | None:
@@ -80,8 +82,14 @@ def _waypoints(path: Path) -> np.ndarray:
 def workpiece(
     scenario: Scenario, start: np.ndarray, direction: np.ndarray, folder: Path | None = None
 ) -> Surface:
-    """The workpiece of ``[object]``: its surface meets the approach ``distance`` away."""
+    """The workpiece of ``[object]``: its surface meets the approach ``distance`` away.
+
+    A mesh part is placed by its ``position`` and ``rotation``; the approach line's first
+    hit on it is the contact.
+    """
     obj = scenario.object
+    if isinstance(obj, MeshSpec):
+        return _mesh(obj, start, direction, folder)
     contact = start + obj.distance * direction
     material = (obj.stiffness, obj.damping)
     if obj.shape == "sphere":
@@ -143,3 +151,48 @@ def _check_on_grid(scenario: Scenario, field: HeightField, folder: Path | None) 
                 f"{t:.2f} s into the stroke); the grid covers u in [{field.grid_u[0]:g}, "
                 f"{field.grid_u[-1]:g}] m, v in [{field.grid_v[0]:g}, {field.grid_v[-1]:g}] m"
             )
+
+
+_LOADED: dict[tuple[str, int, int, str], LoadedMesh] = {}
+
+
+def _mesh(obj: MeshSpec, start: np.ndarray, direction: np.ndarray, folder: Path | None) -> Surface:
+    """The ``[object]`` mesh part, read once per file (a sweep builds it again and again)."""
+    file = ((folder or Path.cwd()) / obj.file).resolve()
+    stat = file.stat() if file.is_file() else None
+    key = (str(file), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0, obj.units)
+    loaded = _LOADED.get(key)
+    if loaded is None:
+        loaded = load_mesh(file, obj.units)
+        if len(_LOADED) > 8:
+            _LOADED.clear()
+        _LOADED[key] = loaded
+    rotation = abc_to_rotation(*obj.rotation)
+    sub = obj.substrate
+    surface = MeshSurface(
+        placed(loaded.vertices, obj.position, rotation),
+        loaded.faces,
+        start,
+        direction,
+        obj.stiffness,
+        obj.damping,
+        friction=obj.friction,
+        feature_angle=obj.feature_angle,
+        layer_depth=sub.depth if sub else None,
+        inner_stiffness=sub.stiffness if sub else None,
+        inner_damping=sub.damping if sub else None,
+        name=f"object.file {obj.file!r}",
+    )
+    surface.notes = loaded.notes
+    return surface
+
+
+def approach_distance(scenario: Scenario, surface: Surface, start: np.ndarray) -> float:
+    """The gap [m] from the start tool point to the surface along the approach.
+
+    ``object.distance``, or for a mesh part the distance to the approach line's first hit.
+    """
+    obj = scenario.object
+    if isinstance(obj, MeshSpec):
+        return float(np.linalg.norm(surface.point - np.asarray(start, dtype=float)))
+    return float(obj.distance)

@@ -26,6 +26,7 @@ __all__ = [
     "CylinderSpec",
     "HeightFieldSpec",
     "LineSpec",
+    "MeshSpec",
     "ObjectSpec",
     "PathSpec",
     "PlaneSpec",
@@ -66,10 +67,9 @@ class SubstrateSpec(Strict):
     damping: NonNegative = key("the substrate's viscosity", "N·s/m")
 
 
-class _Object(Strict):
+class _Material(Strict):
     """The spring–damper object of Eq. (12): what every shape has."""
 
-    distance: Positive = key("gap from the start tool point to the surface, along direction", "m")
     direction: Vector3 = key(
         "approach direction in the base frame (non-zero; normalised); the surface faces it",
         default=[1.0, 0.0, 0.0],
@@ -87,6 +87,12 @@ class _Object(Strict):
         if not np.linalg.norm(v) > 1e-9:
             raise ValueError("the approach direction must be a non-zero vector")
         return v
+
+
+class _Object(_Material):
+    """An analytic shape, placed by its gap from the start along the approach."""
+
+    distance: Positive = key("gap from the start tool point to the surface, along direction", "m")
 
 
 class PlaneSpec(_Object):
@@ -141,6 +147,41 @@ class HeightFieldSpec(_Object):
     u_axis: Vector3 | None = key(
         "the height field's u axis in the base frame, projected onto the plane facing the "
         "approach (default: base x, or base y if x is along direction)",
+        default=None,
+    )
+
+
+class MeshSpec(_Material):
+    """A part from CAD: an STL, OBJ or PLY mesh placed in the base frame.
+
+    The approach line's first hit on the part is the contact (there is no ``distance``);
+    a line that misses the part is refused, naming where it passes
+    (`cmffc.world.mesh.MeshSurface`).
+    """
+
+    shape: Literal["mesh"] = key("the workpiece's shape")
+    file: str = key(
+        "the part's mesh: STL (ASCII or binary), OBJ or PLY; relative to the scenario file "
+        "(extra cmffc[mesh])"
+    )
+    units: Literal["m", "mm", "inch"] = key("the file's length unit", default="m")
+    position: Vector3 = key(
+        "where the file's origin lies in the robot's base frame", "m", default=[0.0, 0.0, 0.0]
+    )
+    rotation: Vector3 = key(
+        "the file's axes in the base frame as A, B, C (KUKA's, as sensor.mount_abc_deg): "
+        "R = Rz(A) Ry(B) Rx(C)",
+        "deg",
+        default=[0.0, 0.0, 0.0],
+    )
+    feature_angle: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] = key(
+        "faces meeting at a larger angle meet at a sharp edge (a box's); below it the mesh "
+        "is read as a smooth surface",
+        "deg",
+        default=30.0,
+    )
+    substrate: SubstrateSpec | None = key(
+        "a substrate under a top layer of the object's stiffness (omit: one material)",
         default=None,
     )
 
@@ -209,6 +250,7 @@ VARIANTS: dict[str, dict[str, type[Strict]]] = {
         "sphere": SphereSpec,
         "cylinder": CylinderSpec,
         "heightfield": HeightFieldSpec,
+        "mesh": MeshSpec,
     },
     "path": {
         "line": LineSpec,
@@ -223,7 +265,8 @@ ObjectSpec = Annotated[
     Annotated[PlaneSpec, Tag("plane")]
     | Annotated[SphereSpec, Tag("sphere")]
     | Annotated[CylinderSpec, Tag("cylinder")]
-    | Annotated[HeightFieldSpec, Tag("heightfield")],
+    | Annotated[HeightFieldSpec, Tag("heightfield")]
+    | Annotated[MeshSpec, Tag("mesh")],
     _shape("plane"),
 ]
 #: A path along the surface: one class per kind, chosen by ``shape`` (default ``"line"``).

@@ -33,6 +33,7 @@ from cmffc.scenario.build import Built, build
 from cmffc.scenario.contact import loop_model, predict
 from cmffc.scenario.policies import with_design
 from cmffc.scenario.schema import Scenario
+from cmffc.scenario.shapes import MeshSpec
 
 __all__ = ["PEAK_MARGIN", "PREDICTED_AFTER_CONTACT", "Tuning", "tune", "tuned_scenario"]
 
@@ -73,6 +74,12 @@ class Tuning:
 def _contact_time(spec: Scenario, speed: float) -> float:
     ramp = spec.approach.ramp_time
     approach = Approach414(np.eye(4), [1.0, 0.0, 0.0], speed, ramp)
+    if isinstance(spec.object, MeshSpec):
+        raise ConfigError(
+            "cmffc tune: the object is a mesh part (object.shape = 'mesh'); tune the contact "
+            "on a plane of its material (object.shape = 'plane' with its stiffness and "
+            "damping) and use the gains on the part"
+        )
     return approach.time_to_travel(spec.object.distance)
 
 

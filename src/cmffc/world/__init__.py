@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from cmffc.world.heightfield import HeightField, load_heightfield
+from cmffc.world.mesh import MeshSurface, load_mesh
 from cmffc.world.sensor import GRAVITY, Mount, SimulatedSensor, ToolLoad
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
@@ -10,6 +11,7 @@ __all__ = [
     "GRAVITY",
     "Cylinder",
     "HeightField",
+    "MeshSurface",
     "Mount",
     "Plane",
     "SimulatedSensor",
@@ -17,4 +19,5 @@ __all__ = [
     "Surface",
     "ToolLoad",
     "load_heightfield",
+    "load_mesh",
 ]
