@@ -76,6 +76,7 @@ from cmffc.exceptions import ConfigError, ModelError
 from cmffc.model.robot import Robot
 from cmffc.sim.plant import Servo, ServoedArm, _start
 from cmffc.world.heightfield import HeightField
+from cmffc.world.mesh import MeshSurface
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
 if TYPE_CHECKING:
@@ -357,10 +358,12 @@ def _part(surface: Surface, timestep: float, radius: float) -> _Part:
         )
     elif isinstance(surface, HeightField):
         return _heightfield(surface, timestep, radius)
+    elif isinstance(surface, MeshSurface):
+        return _mesh(surface, timestep, radius)
     else:
         raise ConfigError(
             f"object: a {type(surface).__name__} cannot run on the MuJoCo plant "
-            "(plane, sphere, cylinder and height field can): use simulation.plant = "
+            "(plane, sphere, cylinder, height field and mesh can): use simulation.plant = "
             "'pinocchio'"
         )
     return _Part("", _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
@@ -428,6 +431,90 @@ def _heightfield(surface: HeightField, timestep: float, radius: float) -> _Part:
     )
     geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
     return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
+
+
+#: The most samples along each side of the hfield a mesh part is resampled into.
+MESH_HFIELD_SAMPLES = 300
+
+
+def _mesh(surface: MeshSurface, timestep: float, radius: float) -> _Part:
+    """A mesh part as an hfield: the smooth surface's inner offset by the tool's radius.
+
+    MuJoCo collides a sphere with a mesh geom through the mesh's convex hull, which
+    fills holes and hollows; an hfield holds any part that the approach sees from one
+    side. It is sampled over the footprint of the faces that face the approach (normal
+    within 80° of it), on a grid at most `MESH_HFIELD_SAMPLES` wide and no finer than
+    `HFIELD_SPACING`. Each sample is the point over the grid where the smooth surface lies
+    ``radius`` below along its normal (Newton on the depth), so the tool sphere's centre
+    touches the hfield where cmffc's tool point touches the part, on a slope too; grid
+    points the part does not cover take the lowest height. Between samples MuJoCo's
+    hfield is flat: at 1 mm spacing on a 0.25-m sphere its facets sag 0.5 µm.
+    """
+    w = surface.normal
+    frame = _frame_with_z(w)
+    local = (surface.vertices - surface.point) @ frame  # (u, v, w) of each vertex
+    facing = surface.face_normals @ w > math.cos(math.radians(80.0))
+    if not np.any(facing):  # pragma: no cover - the approach meets a face facing it
+        facing[:] = True
+    used = local[np.unique(surface.faces[facing])]
+    lo, hi = used[:, :2].min(axis=0), used[:, :2].max(axis=0)
+    spacing = max(HFIELD_SPACING, float(np.max(hi - lo)) / (MESH_HFIELD_SAMPLES - 1))
+    cols = max(4, math.ceil((hi[0] - lo[0]) / spacing) + 1)
+    rows = max(4, math.ceil((hi[1] - lo[1]) / spacing) + 1)
+    u = np.linspace(lo[0], hi[0], cols)
+    v = np.linspace(lo[1], hi[1], rows)
+    top = float(local[:, 2].max()) + 0.01
+    height = np.full((rows, cols), np.nan)
+    for j, vj in enumerate(v):
+        guess = top
+        for i, ui in enumerate(u):
+            found = _offset_height(surface, frame, float(ui), float(vj), guess, top, radius)
+            if found is not None:
+                height[j, i] = found
+                guess = found + 0.002
+    if not np.any(np.isfinite(height)):  # pragma: no cover - the approach's hit is on it
+        raise ConfigError(f"{surface.name}: no part under the approach to resample for MuJoCo")
+    low, high = float(np.nanmin(height)), float(np.nanmax(height))
+    height = np.where(np.isfinite(height), height, low)
+    span = max(high - low, 1e-9)
+    elevation = (height - low) / span  # rows (v) by columns (u), in [0, 1]
+    centre = surface.point + frame @ np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), low])
+    asset = (
+        f'<hfield name="part" nrow="{rows}" ncol="{cols}" '
+        f'size="{_f(0.5 * (u[-1] - u[0]))} {_f(0.5 * (v[-1] - v[0]))} {_f(span)} 0.01" '
+        f'elevation="{_v(elevation)}"/>'
+    )
+    geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
+    return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
+
+
+def _offset_height(
+    surface: MeshSurface,
+    frame: np.ndarray,
+    u: float,
+    v: float,
+    guess: float,
+    top: float,
+    radius: float,
+) -> float | None:
+    """The height w over (u, v) where the part lies ``radius`` deep; None off the part."""
+    w_axis = frame[:, 2]
+    for start in (guess, top):
+        w = start
+        for _ in range(12):
+            depth = surface.penetration(surface.point + frame @ np.array([u, v, w]))
+            if not math.isfinite(depth):
+                break
+            slope = float(
+                surface.surface_normal(surface.point + frame @ np.array([u, v, w])) @ w_axis
+            )
+            if slope < 0.1:
+                break
+            step = (depth - radius) / slope  # δ grows by slope per metre down
+            w += step
+            if abs(step) < 1e-8:
+                return w
+    return None
 
 
 def _frame_with_z(z: np.ndarray) -> np.ndarray:
