@@ -67,6 +67,13 @@ def test_the_scanned_part_of_the_height_field_example_is_what_its_script_writes(
     assert written == (EXAMPLES / "heightfield" / "wavy-part.csv").read_text()
 
 
+def test_the_cad_part_of_the_mesh_example_is_what_its_script_writes(tmp_path):
+    pytest.importorskip("trimesh")
+    run("mesh/make_part.py", cwd=tmp_path)
+    written = (tmp_path / "freeform-part.stl").read_bytes()
+    assert written == (EXAMPLES / "mesh" / "freeform-part.stl").read_bytes()
+
+
 def test_the_examples_import_from_cmffc_and_at_most_one_subpackage():
     import ast
 
