@@ -47,7 +47,7 @@ def part() -> trimesh.Trimesh:
     s = np.linspace(0.0, 1.0, RINGS + 1)[:, None, None] ** 1.3  # rings denser near the hole
     uv = (1 - s) * inner[None] + s * outer[None]  # (rings, around, 2)
     top = np.concatenate([uv, top_height(uv[..., 0], uv[..., 1])[..., None]], axis=2)
-    bottom = np.concatenate([uv, np.full(uv.shape[:2] + (1,), -THICKNESS)], axis=2)
+    bottom = np.concatenate([uv, np.full((*uv.shape[:2], 1), -THICKNESS)], axis=2)
     n = (RINGS + 1) * AROUND
     vertices = np.concatenate([top.reshape(-1, 3), bottom.reshape(-1, 3)])
 
