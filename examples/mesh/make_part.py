@@ -1,10 +1,10 @@
 """Write freeform-part.stl: a free-form plate with a round hole, in millimetres.
 
-The part is what a CAD export of a small mould insert looks like: a closed solid, 240 mm
-by 160 mm, 20 mm thick under a free-form top (a 15-mm dome with a 3-mm wave across it),
-with a hole of 20 mm radius through it at (0, 45) mm. The top is meshed ring by ring
-between the hole's circle and the plate's outline (96 points round, 40 rings), so the hole
-is round and the faces are about 2.5 mm to 8 mm across. Binary STL, millimetres, the
+The part is what a CAD export of a small mould insert looks like: a closed solid, 100 mm
+by 60 mm, 15 mm thick under a free-form top (an 8-mm dome with a 2-mm wave across it),
+with a hole of 10 mm radius through it at (10, 12) mm. The top is meshed ring by ring
+between the hole's circle and the plate's outline (96 points round, 30 rings), so the hole
+is round and the faces are about 0.7 mm to 4 mm across. Binary STL, millimetres, the
 file's z up. Run it from this folder:
 
     python make_part.py
@@ -17,16 +17,16 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-HALF = np.array([120.0, 80.0])  # the plate's half sizes [mm]
-HOLE_CENTRE = np.array([0.0, 45.0])
-HOLE_RADIUS = 20.0
-THICKNESS = 20.0
-AROUND, RINGS = 96, 40
+HALF = np.array([50.0, 30.0])  # the plate's half sizes [mm]
+HOLE_CENTRE = np.array([10.0, 12.0])
+HOLE_RADIUS = 10.0
+THICKNESS = 15.0
+AROUND, RINGS = 96, 30
 
 
 def top_height(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The free-form top [mm] over (u, v) [mm]: a dome and a wave across it."""
-    return 15.0 * np.exp(-(u * u + v * v) / (2 * 110.0**2)) + 3.0 * np.sin(2 * np.pi * u / 160.0)
+    return 8.0 * np.exp(-(u * u + v * v) / (2 * 45.0**2)) + 2.0 * np.sin(2 * np.pi * u / 80.0)
 
 
 def outline(theta: np.ndarray) -> np.ndarray:

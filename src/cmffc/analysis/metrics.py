@@ -14,7 +14,14 @@ from cmffc.model.robot import Robot
 from cmffc.sim.results import SimulationResult
 from cmffc.world.surfaces import Surface
 
-__all__ = ["PathSummary", "Summary", "summarise", "summarise_path"]
+__all__ = [
+    "PathSummary",
+    "SegmentSummary",
+    "Summary",
+    "summarise",
+    "summarise_job",
+    "summarise_path",
+]
 
 
 @dataclass(frozen=True)
@@ -27,7 +34,8 @@ class Summary:
         overshoot_percent: (peak − Fd)/Fd·100, ≥ 0.
         settling_time: time after contact until the force stays within ±2 % of Fd [s]
             (NaN if it never settles).
-        contact_losses: times the force drops to zero after the first contact.
+        contact_losses: times the force drops to zero after the first contact, within a
+            segment being worked (a planned job's lifts between segments are not losses).
         steady_state_error: mean force over the last 0.5 s minus Fd [N].
         late_peak_to_peak: peak-to-peak force over the last 2 s [N] ("slack oscillation").
         oscillations: sign changes of (F − Fd) after contact, halved (≈ oscillation count).
@@ -77,7 +85,14 @@ def summarise(result: SimulationResult, desired_force: float | None = None) -> S
     first = int(touching[0])
     after = f[first:]
     in_contact = after > 0.0
-    losses = int(np.sum(in_contact[:-1] & ~in_contact[1:]))
+    drops = in_contact[:-1] & ~in_contact[1:]
+    segment = result.segment
+    if segment.size == t.size and np.any(segment >= 0):
+        # a job lifts off between its segments on purpose: only a drop within a segment
+        # being worked is a loss
+        worked = segment[first:]
+        drops &= (worked[:-1] >= 0) & (worked[1:] == worked[:-1])
+    losses = int(np.sum(drops))
     outside = np.flatnonzero(np.abs(after - desired_force) > 0.02 * desired_force)
     if outside.size == 0:
         settling = 0.0
@@ -181,3 +196,103 @@ def summarise_path(
         float(np.max(angles)),
         int(np.sum(inside)),
     )
+
+
+@dataclass(frozen=True)
+class SegmentSummary:
+    """How one contact segment of a planned job went.
+
+    Attributes:
+        segment: its index.
+        contact_time: when the tool touched the part for it [s].
+        contact_peak: the largest contact force from that touch until its strokes start
+            [N] (the re-contact's impact and switch), to hold against the impact bound.
+        path: its strokes' metrics (`PathSummary`; contact losses within its strokes).
+        contact_losses: times the force fell to zero from its touch until the lift.
+    """
+
+    segment: int
+    contact_time: float
+    contact_peak: float
+    path: PathSummary
+    contact_losses: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields as a dict of plain numbers (the path's flattened in)."""
+        out = {k: v for k, v in asdict(self).items() if k != "path"}
+        out.update(self.path.as_dict())
+        out["contact_losses"] = self.contact_losses
+        return out
+
+
+def _window_summary(
+    result: SimulationResult,
+    inside: np.ndarray,
+    surface: Surface,
+    robot: Robot,
+    tilt_deg: float,
+) -> PathSummary:
+    fd = result.desired_force
+    force = result.contact_force[inside]
+    error = force - fd
+    positions = result.position[inside]
+    normals = np.array([surface.surface_normal(p) for p in positions])
+    offset = positions - result.desired_position[inside]
+    tangential = offset - normals * np.sum(offset * normals, axis=1)[:, None]
+    axes = np.array([robot.pose(q)[:3, 2] for q in result.q[inside]])
+    angles = np.degrees(np.arccos(np.clip(np.sum(axes * -normals, axis=1), -1.0, 1.0)))
+    angles = np.abs(angles - abs(tilt_deg))
+    touching = force > 0.0
+    return PathSummary(
+        float(np.sqrt(np.mean(error**2))),
+        float(np.max(np.abs(error))),
+        int(np.sum(touching[:-1] & ~touching[1:])),
+        float(np.sqrt(np.mean(np.sum(tangential**2, axis=1)))),
+        float(np.max(angles)),
+        int(np.sum(inside)),
+    )
+
+
+def summarise_job(
+    result: SimulationResult,
+    windows: list[tuple[int, float, float]],
+    contacts: list[tuple[int, float]],
+    surface: Surface,
+    robot: Robot,
+    tilt_deg: float = 0.0,
+) -> list[SegmentSummary]:
+    """Each worked segment's metrics of a planned job's run.
+
+    Args:
+        result: the run.
+        windows: each segment's (index, strokes' start, strokes' end) [s]
+            (`cmffc.control.supervisor.JobSupervisor.windows`).
+        contacts: each segment's (index, contact time) [s].
+        surface: the part.
+        robot: the arm.
+        tilt_deg: the lead angle [deg] the tool's angle is judged against.
+
+    Raises:
+        ConfigError: no segment's strokes started.
+    """
+    touched = dict(contacts)
+    out = []
+    for k, begin, end in windows:
+        inside = (result.t >= begin) & (result.t <= end)
+        if not np.any(inside):
+            continue
+        start = touched.get(k, begin)
+        impact = (result.t >= start) & (result.t < begin)
+        peak = float(np.max(result.contact_force[impact])) if np.any(impact) else math.nan
+        worked = result.segment == k
+        force = result.contact_force[worked]
+        force = force[np.argmax(force > 0.0) :] if np.any(force > 0.0) else force
+        touching = force > 0.0
+        losses = int(np.sum(touching[:-1] & ~touching[1:]))
+        path = _window_summary(result, inside, surface, robot, tilt_deg)
+        out.append(SegmentSummary(k, float(start), peak, path, losses))
+    if not out:
+        raise ConfigError(
+            "summarise_job: no segment's strokes started (lengthen simulation.duration)"
+        )
+    return out

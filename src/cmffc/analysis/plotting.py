@@ -23,6 +23,7 @@ __all__ = [
     "plot_damping",
     "plot_force",
     "plot_path",
+    "plot_plan",
     "plot_result",
     "plot_stability_map",
     "plot_sweep",
@@ -433,3 +434,61 @@ def paper_figures(results: dict[str, SimulationResult], out: Path) -> list[Path]
         plt.close(fig)
         written.append(path)
     return written
+
+
+#: The most faces of a part a plan's figure draws (a finer part is drawn by a sample).
+PLAN_FACES = 20_000
+
+
+def plot_plan(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    segments: Sequence[np.ndarray],
+    reached: np.ndarray,
+    title: str = "",
+) -> Any:
+    """The part with its planned path, each waypoint green where reached, red where not.
+
+    Args:
+        vertices: the part's vertices [m], base frame, (N, 3).
+        faces: its faces (M, 3); at most `PLAN_FACES` of them are drawn.
+        segments: each segment's waypoints [m], (n_k, 3).
+        reached: whether each waypoint is reached, in the segments' order, (Σ n_k,).
+        title: the figure's title.
+    """
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # type: ignore[import-untyped]
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(9, 7))
+    ax = fig.add_subplot(projection="3d")
+    shown = faces
+    if len(faces) > PLAN_FACES:
+        shown = faces[np.linspace(0, len(faces) - 1, PLAN_FACES).astype(int)]
+    mm = 1e3
+    ax.add_collection3d(
+        Poly3DCollection(
+            vertices[shown] * mm, facecolor="0.85", edgecolor="0.7", linewidth=0.1, alpha=0.35
+        )
+    )
+    points = np.concatenate(segments) if segments else np.zeros((0, 3))
+    for k, seg in enumerate(segments):
+        ax.plot(*(seg * mm).T, color="0.3", linewidth=0.8, label="segments" if k == 0 else None)
+    for k in range(1, len(segments)):  # the air moves, as straight dashes
+        gap = np.vstack([segments[k - 1][-1], segments[k][0]]) * mm
+        ax.plot(*gap.T, color="tab:blue", linestyle=":", linewidth=0.8,
+                label="air moves" if k == 1 else None)
+    ok = np.asarray(reached, dtype=bool)
+    if points.size:
+        ax.scatter(*(points[ok] * mm).T, s=3, color="tab:green", label="reached")
+        if np.any(~ok):
+            ax.scatter(*(points[~ok] * mm).T, s=9, color="tab:red", label="not reached")
+    low, high = vertices.min(axis=0) * mm, vertices.max(axis=0) * mm
+    centre, half = 0.5 * (low + high), 0.5 * float(np.max(high - low))
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
+        setter(c - half, c + half)
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    return fig

@@ -7,6 +7,7 @@ with status 2; a traceback means a bug in cmffc.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -127,6 +128,55 @@ def _check_out(out: Path, force: bool) -> None:
     (out / _MARKER).write_text("written by cmffc; cmffc may overwrite files here\n")
 
 
+def _stroke_span(built: Any) -> tuple[float, float]:
+    """When the strokes start [s] and how long they take: a path's, or a job's segments."""
+    from cmffc.control.supervisor import JobSupervisor
+
+    sup = built.supervisor
+    if isinstance(sup, JobSupervisor):
+        if not sup.windows:
+            return math.inf, 0.0
+        return sup.windows[0][1], sup.windows[-1][2] - sup.windows[0][1]
+    return sup.path_start, sup.path.duration if sup.path else 0.0
+
+
+def _say_job(built: Any, result: Any) -> None:
+    """A planned job's summary: a line per segment, and what did not run."""
+    sup = built.supervisor
+    ran = float(result.t[-1]) if len(result.t) else 0.0
+    total = len(sup.job.segments)
+    if not sup.windows:
+        print(
+            f"warning: the path was not reached: the run ended at t = {ran:g} s before the "
+            "first segment's strokes started; lengthen simulation.duration to run it"
+        )
+        return
+    bound = built.first_impact()
+    print(
+        "segment  contact_s  contact_peak_N  force_rms_N  force_max_err_N  losses  "
+        "path_err_mm  tool_angle_deg"
+    )
+    for s in built.job_summary(result):
+        p = s.path
+        print(
+            f"{s.segment:7d}  {s.contact_time:9.3f}  {s.contact_peak:14.3f}  "
+            f"{p.force_rms_error:11.4f}  {p.force_max_error:15.4f}  {s.contact_losses:6d}  "
+            f"{p.path_error_rms * 1e3:11.3f}  {p.tool_angle_error_max_deg:14.3f}"
+        )
+    for key, value in built.path_summary(result).as_dict().items():
+        print(f"{key:24s} {value}")
+    if bound is not None:
+        peaks = [s.contact_peak for s in built.job_summary(result)]
+        print(f"contact peaks: at most {max(peaks):.3g} N; the impact bound is {bound.bound:.3g} N")
+    worked = len(sup.windows)
+    _, _, end = sup.windows[-1]
+    if worked < total or ran < end:
+        print(
+            f"warning: the path was cut short: the run ended at t = {ran:g} s with "
+            f"{worked} of {total} segments started; the summary is of what ran"
+        )
+
+
 def _say_part_notes(surface: object) -> None:
     """Print what was fixed in a mesh part's file while reading it, one warning each."""
     from cmffc.world.mesh import MeshSurface
@@ -172,8 +222,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         if spec.path is not None:
             from cmffc.analysis.plotting import plot_path
 
-            sup = built.supervisor
-            figure = plot_path(result, sup.path_start, sup.path.duration if sup.path else 0.0)
+            start, duration = _stroke_span(built)
+            figure = plot_path(result, start, duration)
             save_figure(figure, tmp / f"{name}-path.png")
     if args.rerun:
         from cmffc.analysis.recording import record
@@ -182,7 +232,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     summary = summarise(result)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")
-    if spec.path is not None:
+    from cmffc.control.supervisor import JobSupervisor
+
+    if isinstance(built.supervisor, JobSupervisor):
+        _say_job(built, result)
+    elif spec.path is not None:
         sup = built.supervisor
         ran = float(result.t[-1]) if len(result.t) else 0.0
         if not np.any(result.t >= sup.path_start):
@@ -216,6 +270,78 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
     figures = f"{out / (name + '.png')}" + (f", {out / (name + '-path.png')}" if spec.path else "")
     print(f"wrote {out / (name + '.csv')} and {figures}")
+    return 0
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    import csv
+
+    from cmffc.analysis.plotting import plot_plan, save_figure
+    from cmffc.scenario import load
+    from cmffc.scenario.planning import plan
+
+    spec, folder = load(args.file)
+    name = spec.name or Path(args.file).stem
+    if args.out is None:  # the working directory: refuse to overwrite the plan's own files
+        out = Path.cwd()
+        written = [out / f"{name}_{x}" for x in ("path.csv", "plan.png")]
+        if any(p.exists() for p in written) and not args.force:
+            raise ConfigError(
+                f"{written[0].name} or {written[1].name} exists here; pass --force to "
+                "overwrite them, or --out DIR"
+            )
+    else:
+        out = Path(args.out)
+        _check_out(out, args.force)
+    planned = plan(spec, folder)
+    study, segments = planned.reach, planned.plan.segments
+    surface = planned.surface
+    with staging(out) as tmp:
+        with (tmp / f"{name}_path.csv").open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["segment", "x", "y", "z", "nx", "ny", "nz"])
+            for k, seg in enumerate(segments):
+                for p, n in zip(seg.points, seg.normals, strict=True):
+                    writer.writerow([k, *(f"{v:.9g}" for v in (*p, *n))])
+        figure = plot_plan(
+            surface.vertices,
+            surface.faces,
+            [s.points for s in segments],
+            study.reached,
+            title=f"{name}: {len(segments)} segments, reach {100 * study.share:.1f} %",
+        )
+        save_figure(figure, tmp / f"{name}_plan.png")
+    rows = planned.plan.rows
+    print(f"cmffc plan: {name}")
+    print(f"rows                     {rows if rows else '-'}")
+    print(f"segments                 {len(segments)}")
+    print(f"waypoints                {planned.plan.waypoints}")
+    print(f"path length              {planned.plan.length:.4f} m")
+    print(f"estimated time           {planned.duration:.1f} s")
+    print(f"reach                    {100 * study.share:.1f} % of the waypoints")
+    print(f"smallest manipulability  {study.smallest(study.manipulability):.4g}")
+    print(f"smallest joint margin    {study.smallest(study.limit_margin):.4g} rad")
+    if study.flips:
+        for flip in study.flips:
+            print(
+                f"warning: configuration flip at waypoint {flip.index} of segment "
+                f"{flip.segment}: joint {flip.joint} turns {flip.jump:.3g} rad"
+            )
+    else:
+        print("configuration flips      none")
+    first = study.first_unreached
+    if first is not None:
+        segment, index, point = first
+        print(
+            f"warning: waypoint {index} of segment {segment} at {np.round(point, 4).tolist()} m "
+            "is out of reach; cmffc simulate refuses the job"
+        )
+    if spec.simulation.duration < planned.duration:
+        print(
+            f"warning: simulation.duration = {spec.simulation.duration:g} s is shorter than the "
+            f"job's estimated {planned.duration:.1f} s"
+        )
+    print(f"wrote {out / (name + '_path.csv')} and {out / (name + '_plan.png')}")
     return 0
 
 
@@ -498,6 +624,14 @@ def _build_parser() -> argparse.ArgumentParser:
         "--rerun", metavar="FILE.rrd", help="also write a 3-D recording (cmffc[viz]; rerun FILE)"
     )
     simu.set_defaults(func=_cmd_simulate)
+
+    plan = sub.add_parser(
+        "plan", help="plan a path on a mesh part: waypoints, reach, time; no force loop"
+    )
+    plan.add_argument("file", help="scenario TOML file with a planned [path] on a mesh part")
+    plan.add_argument("--out", default=None, help="output directory (default: here)")
+    plan.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    plan.set_defaults(func=_cmd_plan)
 
     swp = sub.add_parser("sweep", help="run a parameter study (a sweep file) into a Parquet table")
     swp.add_argument("file", help="sweep TOML file")

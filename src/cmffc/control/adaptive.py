@@ -161,6 +161,8 @@ class _State:
     last_force: float = 0.0
     last_rise: float = 0.0
     alternations: int = 0
+    engaged: bool = False  # out of the approach (a later approach is a re-approach)
+    frozen: bool = False  # the material is known: re-contacts do not fit it again
     # the tool's (position, velocity) of the last sensor_delay + 1 samples
     motion: deque[tuple[np.ndarray, np.ndarray]] = field(default_factory=deque)
 
@@ -215,6 +217,20 @@ class AdaptiveDamping:
         """Bd per axis: the force axis's from the estimate (or the prior), the others given."""
         st = self._state
         st.desired_force = sample.desired_force
+        if sample.mode == "approach":
+            if st.engaged:  # a re-approach (after an air move): the next contact is elsewhere
+                # and is met as the first was (its own impact bound); the object's material,
+                # once estimated, is kept: the fit stops (a new contact's first samples, with
+                # the surface's place unknown again, read as a changed object). Not yet
+                # estimated, the fit goes on from the new contact.
+                if math.isfinite(st.design_stiffness):
+                    st.frozen = True
+                else:
+                    self.estimator.new_contact()
+                st.engaged, st.in_contact, st.free, st.alternations = False, False, 0, 0
+                st.impact_stiffness, st.last_damping = math.nan, math.nan
+        else:
+            st.engaged = True
         if sample.sliding:  # the fit stops when the stroke starts: sliding excites no Km
             force = float(sample.wrench[:3] @ sample.normal)
             st.in_contact = force > self.settings.estimator.force_threshold
@@ -278,7 +294,8 @@ class AdaptiveDamping:
             st.free += 1
             st.in_contact = st.in_contact and st.free < LOSS_SAMPLES
         st.push = settings.force_gain * st.desired_force * (1.0 - force / st.desired_force)
-        self.estimator.update(-float(position @ n), -float(velocity @ n), force)
+        if not st.frozen:
+            self.estimator.update(-float(position @ n), -float(velocity @ n), force)
 
     def stop_time(self, force: float, speed: float) -> float:
         """How long the approach takes to stop at the first contact [s].

@@ -179,6 +179,7 @@ class _CmffcBase:
             desired_force=self.supervisor.desired_force,
             object_stiffness_estimate=stiffness,
             object_damping_estimate=viscosity,
+            segment=self.supervisor.segment,
         )
 
     def _damping(self, phase: Phase, sample: Sample, wrench: np.ndarray) -> np.ndarray:
@@ -236,7 +237,7 @@ class CartesianCmffc(_CmffcBase):
         """Start from rest at the supervisor's initial desired pose."""
         self.supervisor.reset()
         self.policy.reset()
-        ref = self.supervisor.approach(sample.t)
+        ref = self.supervisor.start_reference(sample.t)
         self._differences = CommandDifferences(self.dt, ref.position, ref.rotation)
         self._offset = np.zeros(6)  # X(k-1) = x(k-1) - x_d(k-1), rotation as a vector
         self._previous_offset = np.zeros(3)  # X(k-2), translation: for the rate at a switch

@@ -81,6 +81,21 @@ class ObjectEstimator:
         self._updates = 0
         self._changes = 0
 
+    def new_contact(self) -> None:
+        """A contact elsewhere begins (a re-approach after an air move): forget c only.
+
+        The surface lies at another place along another normal, so the intercept c (and
+        the origin of s) starts again, with the prior's variance; Km and Bm are kept as
+        the fit's start, but the estimate must settle again before it counts as
+        converged (with an unknown c the first samples of a contact move it a lot).
+        """
+        self._origin, self._last = None, None
+        self._history = []
+        self._theta[0] = 0.0
+        self._p[0, :] = 0.0
+        self._p[:, 0] = 0.0
+        self._p[0, 0] = _PRIOR_VARIANCE[0]
+
     @property
     def updates(self) -> int:
         """The samples the fit has used since `reset()`."""
@@ -108,11 +123,18 @@ class ObjectEstimator:
 
     @property
     def converged(self) -> bool:
-        """The stiffness estimate has settled (see ``settle`` and ``tolerance``)."""
+        """The stiffness estimate has settled (see ``settle`` and ``tolerance``).
+
+        The fit's own values are judged, before the bounds clip them: a fit pinned at a
+        bound (a negative stiffness read as the lowest) has not settled on anything.
+        """
         h, settle = self._history, self.settings.settle
         if len(h) < settle:
             return False
         recent = h[-settle:]
+        low, high = self.settings.stiffness_bounds
+        if not all(low <= k <= high for k in recent):
+            return False
         return max(recent) - min(recent) <= self.settings.tolerance * abs(recent[-1])
 
     def update(self, position: float, speed: float, force: float) -> None:
@@ -146,5 +168,5 @@ class ObjectEstimator:
             self._history = []
             self._changes += 1
         self._theta = theta
-        self._history.append(self.stiffness)
+        self._history.append(float(theta[1]) / _S0)  # unclipped: see converged
         self._updates += 1

@@ -108,6 +108,7 @@ class Hcc:
             desired_position=desired.position,
             torque=self._torque(state, wrench),
             desired_force=self.supervisor.desired_force,
+            segment=self.supervisor.segment,
         )
 
     @staticmethod
@@ -128,4 +129,5 @@ class Hcc:
             torque=self._torque(state, -self.damping * state.velocity),
             status="sensor-fault",
             desired_force=self.supervisor.desired_force,
+            segment=self.supervisor.segment,
         )

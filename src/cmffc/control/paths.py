@@ -18,7 +18,17 @@ import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
 
-__all__ = ["CirclePath", "LinePath", "Path", "WaypointPath", "raster"]
+__all__ = [
+    "CORNER_DEG",
+    "CirclePath",
+    "LinePath",
+    "Path",
+    "SurfaceJob",
+    "SurfaceSegment",
+    "WaypointPath",
+    "raster",
+    "tool_rotation",
+]
 
 
 def _ramp(r: float) -> tuple[float, float, float]:
@@ -299,3 +309,177 @@ class CirclePath:
 
 #: A path along the surface: a straight stroke, strokes between waypoints, or a circle.
 Path = LinePath | WaypointPath | CirclePath
+
+
+#: A polyline turning by more than this [deg] at a waypoint is two strokes, rest to rest.
+CORNER_DEG = 20.0
+
+
+@dataclass(frozen=True)
+class SurfaceSegment:
+    """One contact segment of a planned job: waypoints on the part, with its normals.
+
+    Attributes:
+        points: the waypoints on the part's surface (N, 3) [m], base frame, N ≥ 2.
+        normals: the part's outward unit normals there (N, 3).
+        speed: this segment's cruising speed [m/s] (a CL file's feed), or None: the job's.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    speed: float | None = None
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.points, dtype=float)
+        n = np.asarray(self.normals, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3 or len(p) < 2 or not np.all(np.isfinite(p)):
+            raise ConfigError("a path segment needs at least 2 finite waypoints (N, 3) [m]")
+        if n.shape != p.shape or not np.all(np.isfinite(n)):
+            raise ConfigError("a path segment needs one finite normal per waypoint (N, 3)")
+        length = np.linalg.norm(n, axis=1)
+        if np.any(length < 1e-9):
+            raise ConfigError("a path segment's normal is zero")
+        steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        keep = np.concatenate(([True], steps > 1e-9))  # repeated waypoints merged
+        object.__setattr__(self, "points", p[keep])
+        object.__setattr__(self, "normals", (n / length[:, None])[keep])
+        if len(self.points) < 2:
+            raise ConfigError("a path segment's waypoints all coincide")
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
+            raise ConfigError(f"a path segment's speed = {self.speed!r} m/s; it must be > 0")
+
+    @property
+    def length(self) -> float:
+        """The polyline's length [m]."""
+        return float(np.sum(np.linalg.norm(np.diff(self.points, axis=0), axis=1)))
+
+
+class _Stroke:
+    """A run of a segment's polyline without corners, traversed from rest to rest."""
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray, speed: float, ramp: float):
+        self.points, self.normals = points, normals
+        steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        self.arc = np.concatenate(([0.0], np.cumsum(steps)))
+        self.length = float(self.arc[-1])
+        self.speed = min(speed, self.length / ramp)
+        self.ramp = ramp
+        self.duration = self.length / self.speed + ramp
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """Point, normal, unit tangent, speed ṡ and acceleration s̈ at ``t`` [s] into it."""
+        s, sd, sdd = _stroke(self.length, self.speed, self.ramp, t)
+        i = int(np.clip(np.searchsorted(self.arc, s, side="right") - 1, 0, len(self.arc) - 2))
+        piece = self.arc[i + 1] - self.arc[i]
+        r = (s - self.arc[i]) / piece
+        a, b = self.points[i], self.points[i + 1]
+        n = (1.0 - r) * self.normals[i] + r * self.normals[i + 1]
+        tangent = (b - a) / piece
+        return a + r * (b - a), n / np.linalg.norm(n), tangent, sd, sdd
+
+
+def _strokes(segment: SurfaceSegment, speed: float, ramp: float) -> list[_Stroke]:
+    """The segment's polyline cut at its corners (turns over `CORNER_DEG`)."""
+    p, n = segment.points, segment.normals
+    d = np.diff(p, axis=0)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    turn = np.degrees(np.arccos(np.clip(np.sum(d[:-1] * d[1:], axis=1), -1.0, 1.0)))
+    cuts = [0, *(int(i) + 1 for i in np.flatnonzero(turn > CORNER_DEG)), len(p) - 1]
+    return [_Stroke(p[a : b + 1], n[a : b + 1], speed, ramp) for a, b in zip(cuts, cuts[1:])]
+
+
+@dataclass(frozen=True)
+class SurfaceJob:
+    """A planned job: contact segments on the part, and air moves between them.
+
+    Each segment is worked under force control: the tool comes down along the normal of
+    its first waypoint, presses, dwells, then follows its waypoints as strokes from rest
+    to rest (a turn over `CORNER_DEG` is a stop), at ``speed`` (slower on a stroke
+    shorter than ``speed · ramp_time``). Between segments the tool lifts ``clearance``
+    along the normal, moves clear of the part at ``air_speed``, and comes down again
+    (`cmffc.control.supervisor.JobSupervisor`).
+
+    Attributes:
+        segments: the contact segments, in order, ≥ 1.
+        speed: the stroke's cruising speed [m/s], > 0.
+        ramp_time: the time to reach it, and to stop [s], > 0.
+        dwell: the time in force mode before each segment's strokes start [s], ≥ 0.
+        clearance: how far the tool lifts off between segments, and how far above the
+            next segment's first waypoint its approach starts [m], > 0.
+        air_speed: the speed of the moves in the air [m/s], > 0.
+        tilt: the tool's lean along the travel direction (a lead angle) [rad], reached
+            over each stroke's ramp and taken back over its last.
+    """
+
+    segments: tuple[SurfaceSegment, ...]
+    speed: float
+    ramp_time: float
+    dwell: float = 0.5
+    clearance: float = 0.01
+    air_speed: float = 0.05
+    tilt: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.segments:
+            raise ConfigError("a job needs at least one segment")
+        for name in ("speed", "ramp_time", "clearance", "air_speed"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"path {name} = {value!r}; it must be finite and > 0")
+        if not (math.isfinite(self.dwell) and self.dwell >= 0):
+            raise ConfigError(f"path dwell = {self.dwell!r} s; it must be finite and >= 0")
+        if not (math.isfinite(self.tilt) and abs(self.tilt) < 0.5 * math.pi):
+            raise ConfigError(f"path tilt = {self.tilt!r} rad; it must be below pi/2 in size")
+        strokes = [_strokes(s, s.speed or self.speed, self.ramp_time) for s in self.segments]
+        object.__setattr__(self, "_strokes", strokes)
+
+    def strokes(self, k: int) -> list[_Stroke]:
+        """Segment ``k``'s strokes."""
+        out: list[_Stroke] = self._strokes[k]  # type: ignore[attr-defined]
+        return out
+
+    def duration(self, k: int) -> float:
+        """How long segment ``k``'s strokes take [s] (without its approach and dwell)."""
+        return float(sum(s.duration for s in self.strokes(k)))
+
+    def at(self, k: int, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+        """Segment ``k`` at ``t`` [s] into its strokes.
+
+        Returns the point [m] and normal on the part, the unit tangent of travel, the
+        speed [m/s] and acceleration [m/s²] along it, and the lean [rad] (the tilt,
+        smoothly in and out over each stroke's ramps).
+        """
+        strokes = self.strokes(k)
+        for stroke in strokes:
+            if t <= stroke.duration or stroke is strokes[-1]:
+                point, normal, tangent, sd, sdd = stroke(t)
+                ramp = stroke.ramp
+                inside = min(t / ramp, (stroke.duration - t) / ramp, 1.0)
+                lean = self.tilt * _smooth(max(0.0, inside))
+                return point, normal, tangent, sd, sdd, lean
+            t -= stroke.duration
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    @property
+    def length(self) -> float:
+        """The contact segments' total length [m]."""
+        return float(sum(s.length for s in self.segments))
+
+
+def _smooth(r: float) -> float:
+    """Quintic smoothstep on [0, 1]."""
+    r = min(max(r, 0.0), 1.0)
+    return r**3 * (10.0 - 15.0 * r + 6.0 * r * r)
+
+
+def tool_rotation(start: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """The tool's orientation along ``normal``: ``start`` turned the least way to −normal.
+
+    A planned job holds the tool so at each segment's first waypoint (its z axis along
+    the inward normal), and the reach study plans every waypoint so.
+    """
+    from cmffc.model.spatial import minimal_rotation
+
+    start = np.asarray(start, dtype=float)
+    out: np.ndarray = minimal_rotation(start[:, 2], -np.asarray(normal, dtype=float)) @ start
+    return out

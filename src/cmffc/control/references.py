@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,10 +45,17 @@ class Approach414:
         direction: direction of motion in the base frame (normalised here).
         speed: final speed ``v`` [m/s], > 0 (the paper: 0.0184).
         ramp_time: ``T`` [s], > 0 (the paper: 1).
+        start_time: when the motion starts [s]; before it the reference rests at
+            ``start`` (a re-approach after an air move starts later than 0).
     """
 
     def __init__(
-        self, start: npt.ArrayLike, direction: npt.ArrayLike, speed: float, ramp_time: float
+        self,
+        start: npt.ArrayLike,
+        direction: npt.ArrayLike,
+        speed: float,
+        ramp_time: float,
+        start_time: float = 0.0,
     ) -> None:
         pose = np.asarray(start, dtype=float)
         d = np.asarray(direction, dtype=float)
@@ -64,10 +72,14 @@ class Approach414:
         self.direction = d / np.linalg.norm(d)
         self.speed = float(speed)
         self.ramp_time = float(ramp_time)
+        if not math.isfinite(start_time):
+            raise ConfigError(f"approach start_time = {start_time!r} s; it must be finite")
+        self.start_time = float(start_time)
 
     def path(self, t: float) -> tuple[float, float, float]:
         """Path length s [m], speed ṡ [m/s] and acceleration s̈ [m/s²] at time t [s]."""
         v, ramp = self.speed, self.ramp_time
+        t = t - self.start_time
         if t <= 0.0:
             return 0.0, 0.0, 0.0
         if t >= ramp:
@@ -92,8 +104,8 @@ class Approach414:
         """Time [s] at which the path length reaches ``distance`` [m] (≥ 0)."""
         half = 0.5 * self.speed * self.ramp_time
         if distance >= half:
-            return self.ramp_time + (distance - half) / self.speed
-        lo, hi = 0.0, self.ramp_time
+            return self.start_time + self.ramp_time + (distance - half) / self.speed
+        lo, hi = self.start_time, self.start_time + self.ramp_time
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if self.path(mid)[0] < distance else (lo, mid)

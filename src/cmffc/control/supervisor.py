@@ -43,15 +43,16 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+import pinocchio as pin
 
-from cmffc.control.paths import Path
+from cmffc.control.paths import Path, SurfaceJob, _stroke, tool_rotation
 from cmffc.control.references import Approach414
 from cmffc.control.types import Mode
 from cmffc.exceptions import ConfigError
 from cmffc.model.spatial import CartesianReference, axis_rotation, minimal_rotation
 from cmffc.world.surfaces import Surface
 
-__all__ = ["Phase", "Supervisor"]
+__all__ = ["JobSupervisor", "Phase", "Supervisor"]
 
 APPROACH: Mode = "approach"
 COMPLIANCE: Mode = "compliance"
@@ -196,6 +197,8 @@ class Supervisor:
         self.desired_force = self._desired_force0  # a runtime target may have changed it
         self.desired_wrench[:3] = self.desired_force * self.plane.normal
         self.mode: Mode = APPROACH
+        #: the normal the contact is detected and the switch is made along (unit, (3,))
+        self.contact_normal = self.plane.normal
         self.contact_time: float | None = None
         self.switch_start: float | None = None
         self.transition_time = 0.0
@@ -220,9 +223,18 @@ class Supervisor:
         out: np.ndarray = self.desired_wrench[:3] / self.desired_force
         return out
 
+    def start_reference(self, t: float) -> CartesianReference:
+        """The desired pose a controller starts from at ``t`` [s] (after `reset`)."""
+        return self.approach(t)
+
+    @property
+    def segment(self) -> int:
+        """The index of the path's segment being worked: 0 from the contact on, −1 before."""
+        return -1 if self.mode == APPROACH else 0
+
     def contact_force(self, wrench: np.ndarray) -> float:
-        """Measured contact-force magnitude along the plane normal [N]."""
-        return float(wrench[:3] @ self.plane.normal)
+        """Measured contact-force magnitude along the contact normal [N]."""
+        return float(wrench[:3] @ self.contact_normal)
 
     def update(
         self,
@@ -273,7 +285,7 @@ class Supervisor:
             if self.switch_time is not None:
                 self.transition_time = self.switch_time
             elif self.stop_time is not None:
-                approach_speed = -float(self.plane.normal @ ref.velocity[:3])
+                approach_speed = -float(self.contact_normal @ ref.velocity[:3])
                 self.transition_time = self._checked_stop(self.stop_time(force, approach_speed))
             else:
                 self.transition_time = self.min_switch_time
@@ -283,7 +295,7 @@ class Supervisor:
         if self.switch_time is not None:
             self.transition_time = self.switch_time
             return
-        inward = -self.plane.normal
+        inward = -self.contact_normal
         gap = float(inward @ (self._balanced - ref.position))
         speed = float(inward @ ref.velocity[:3])
         wanted = 2.0 * gap / speed if gap > 0.0 and speed > 0.0 else 0.0
@@ -489,3 +501,309 @@ def _quintic_to_rest(
     velocity = (vt + r * (at + r * (3.0 * c3 + r * (4.0 * c4 + r * 5.0 * c5)))) / T
     acceleration = (at + r * (6.0 * c3 + r * (12.0 * c4 + r * 20.0 * c5))) / (T * T)
     return position, velocity, acceleration
+
+
+class _AirMove:
+    """A move in the air through waypoints, each leg rest to rest, the tool turning on the way."""
+
+    def __init__(
+        self,
+        points: list[np.ndarray],
+        rotation_from: np.ndarray,
+        rotation_to: np.ndarray,
+        speed: float,
+        ramp: float,
+        start: float,
+    ) -> None:
+        self.points = [np.asarray(p, dtype=float) for p in points]
+        self.rotation_from, self.rotation_to = rotation_from, rotation_to
+        self.turn = np.asarray(pin.log3(rotation_from.T @ rotation_to), dtype=float)
+        self.start = start
+        self.legs: list[tuple[float, float, float]] = []  # (length, speed, duration)
+        for a, b in zip(self.points, self.points[1:]):
+            length = float(np.linalg.norm(b - a))
+            if length <= 1e-12:
+                continue
+            v = min(speed, length / ramp)
+            self.legs.append((length, v, length / v + ramp))
+        legs = [np.linalg.norm(b - a) > 1e-12 for a, b in zip(self.points, self.points[1:])]
+        self._pairs = [(a, b) for (a, b), keep in zip(zip(self.points, self.points[1:]), legs) if keep]
+        moving = sum(d for _, _, d in self.legs)
+        # a pure turn still takes time: the larger angle at 1 rad/s over a ramp at least
+        self.duration = max(moving, ramp + float(np.linalg.norm(self.turn)) if np.any(self.turn) else 0.0)
+        self.ramp = ramp
+        self.end = start + self.duration
+
+    def __call__(self, t: float) -> CartesianReference:
+        tau = t - self.start
+        position, velocity, acceleration = self.points[-1].copy(), np.zeros(3), np.zeros(3)
+        for (length, speed, duration), (a, b) in zip(self.legs, self._pairs):
+            if tau <= duration:
+                s, sd, sdd = _stroke(length, speed, self.ramp, tau)
+                d = (b - a) / length
+                position, velocity, acceleration = a + s * d, sd * d, sdd * d
+                break
+            tau -= duration
+        r = min(max((t - self.start) / self.duration, 0.0), 1.0) if self.duration > 0 else 1.0
+        w = _smoothstep(r)
+        rotation = self.rotation_from @ pin.exp3(self.turn * w)
+        vel, acc = np.zeros(6), np.zeros(6)
+        vel[:3], acc[:3] = velocity, acceleration
+        return CartesianReference(position, rotation, vel, acc)
+
+
+class JobSupervisor(Supervisor):
+    """The supervisor of a planned job: segments on the part, air moves between them.
+
+    For each segment of ``job`` (`cmffc.control.paths.SurfaceJob`) in turn: a move in the
+    air to ``clearance`` above the segment's first waypoint along its normal, with the
+    tool turned along that normal; the approach from there along the normal, at the
+    scenario's approach speed (so every contact obeys the same first-contact rules); the
+    compliance → force switch of `Supervisor`; the dwell; the strokes along the waypoints,
+    the desired position at the rest depth under them, the tool, the task frame and the
+    desired wrench turning with the normal. Then the tool lifts ``clearance`` off along
+    the normal (the lift starts from the command: the compliance offset on the force axes
+    is taken over, as at the switch), and the next segment begins. An air move whose
+    straight line would pass within half the clearance of the part goes up, across and
+    down instead. After the last segment the tool stays on the part, at its last point.
+
+    `segment` is the segment being worked (from its contact until its lift), −1 in the
+    air; `windows` holds each segment's (index, strokes' start, strokes' end) [s] and
+    `contacts` each contact's (index, time) [s].
+
+    Args:
+        approach: the first approach; its start pose is where the job starts, and its
+            speed and ramp time are those of every approach.
+        plane: the part.
+        desired_force: Fd [N], > 0.
+        job: the segments and their timing.
+        **options: as for `Supervisor` (not ``path`` nor ``tilt``: the job has them).
+    """
+
+    def __init__(
+        self,
+        approach: Approach414,
+        plane: Surface,
+        desired_force: float,
+        job: SurfaceJob,
+        **options: object,
+    ) -> None:
+        if "path" in options or "tilt" in options:
+            raise ConfigError("JobSupervisor: the job carries the path and its tilt")
+        self.job = job
+        self._first = approach
+        self.plane = plane
+        self._plans = self._air_plans()
+        super().__init__(approach, plane, desired_force, **options)  # type: ignore[arg-type]
+
+    # -- planning the moves in the air ----------------------------------------------------
+
+    def _tool_for(self, normal: np.ndarray) -> np.ndarray:
+        """The tool's orientation along ``normal``: the start's, turned the least way."""
+        return tool_rotation(self._first.rotation, normal)
+
+    def _clear(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether the straight line from ``a`` to ``b`` keeps half the clearance off the part."""
+        margin = 0.5 * self.job.clearance
+        for r in np.linspace(0.0, 1.0, 25):
+            depth = self.plane.penetration(a + r * (b - a))
+            if math.isfinite(depth) and depth > -margin:
+                return False
+        return True
+
+    def _via(self, a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+        """``a``, any points over the part, and ``b``: up, across and down if need be."""
+        if self._clear(a, b):
+            return [a, b]
+        up = -self._first.direction
+        for k in range(1, 200):
+            rise = k * self.job.clearance
+            a2, b2 = a + rise * up, b + rise * up
+            if self._clear(a, a2) and self._clear(a2, b2) and self._clear(b2, b):
+                return [a, a2, b2, b]
+        raise ConfigError(
+            "an air move between two segments finds no way clear of the part within "
+            f"{200 * self.job.clearance:g} m above it"
+        )
+
+    def _air_plans(self) -> list[list[np.ndarray]]:
+        """Each segment's way in through the air: from the start, or from the last lift."""
+        c = self.job.clearance
+        plans = []
+        for k, seg in enumerate(self.job.segments):
+            above = seg.points[0] + c * seg.normals[0]
+            if k == 0:
+                start = self._first.start
+                plans.append(self._via(start, above) if np.linalg.norm(above - start) > 1e-6 else [start])
+            else:
+                prev = self.job.segments[k - 1]
+                lifted = prev.points[-1] + c * prev.normals[-1]
+                plans.append(self._via(lifted, above))
+        return plans
+
+    def estimated_duration(self, settle: float = 0.3) -> float:
+        """The job's duration [s] before it runs: air moves, approaches, dwells, strokes.
+
+        Each approach is counted to the clearance at the approach's speed, and each
+        contact's switch to force mode as ``settle`` [s].
+        """
+        total = 0.0
+        rotation = self._first.rotation
+        position = self._first.start
+        for k, seg in enumerate(self.job.segments):
+            target = self._tool_for(seg.normals[0])
+            way = self._plans[k]
+            if k > 0:
+                prev = self.job.segments[k - 1]
+                way = [prev.points[-1] - self._sink * prev.normals[-1], *way]
+            air = _AirMove(
+                [position, *way[1:]] if len(way) > 1 else [position],
+                rotation,
+                target,
+                self.job.air_speed,
+                self._first.ramp_time,
+                0.0,
+            )
+            approach = Approach414(np.eye(4), [0.0, 0.0, 1.0], self._first.speed, self._first.ramp_time)
+            total += air.duration + approach.time_to_travel(self.job.clearance) + settle
+            total += self.job.dwell + self.job.duration(k)
+            rotation, position = target, seg.points[-1]
+        return total
+
+    # -- the state machine ----------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Start again: the first air move, or the first approach."""
+        super().reset()
+        self.segment_index = 0
+        self.windows: list[tuple[int, float, float]] = []
+        self.contacts: list[tuple[int, float]] = []
+        self._worked = -1
+        self._follow = (math.inf, math.inf)
+        self._sink = 0.0
+        self._clear_transfer = False
+        self._air: _AirMove | None = None
+        self._last_ref: CartesianReference | None = None
+        self._begin_segment(0, 0.0, self._first.start, self._first.rotation, self._plans[0])
+
+    @property
+    def segment(self) -> int:
+        """The segment being worked (from its contact until its lift), −1 in the air."""
+        return self._worked
+
+    def start_reference(self, t: float) -> CartesianReference:
+        """The desired pose at the start: the first air move's, or the first approach's."""
+        return self._air(t) if self._air is not None else self.approach(t)
+
+    def _begin_segment(
+        self, k: int, t: float, position: np.ndarray, rotation: np.ndarray, points: list[np.ndarray]
+    ) -> None:
+        seg = self.job.segments[k]
+        n0 = seg.normals[0]
+        self.segment_index = k
+        self.contact_normal = n0
+        self.desired_wrench[:3] = self.desired_force * n0
+        if self._task0 is not None:
+            self.task_rotation = minimal_rotation(self.plane.normal, n0) @ self._task0
+        self.mode = APPROACH
+        self.switch_start, self._from, self._settled = None, None, None
+        self.path_start = math.inf
+        self._follow = (math.inf, math.inf)
+        target = self._tool_for(n0)
+        air = _AirMove(
+            [position, *points[1:]] if len(points) > 1 else [position],
+            rotation,
+            target,
+            self.job.air_speed,
+            self._first.ramp_time,
+            t,
+        )
+        self._air = air if air.duration > 0.0 else None
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = (target, air.points[-1]) if self._air else (rotation, position)
+        self.approach = Approach414(
+            pose, -n0, self._first.speed, self._first.ramp_time, start_time=air.end
+        )
+
+    def update(
+        self,
+        t: float,
+        wrench: np.ndarray,
+        offset: np.ndarray | None = None,
+        offset_rate: np.ndarray | None = None,
+    ) -> Phase:
+        """Advance the job with the measured wrench at ``t`` [s] (see `Supervisor.update()`)."""
+        if self._clear_transfer:
+            self.transferred, self._clear_transfer = None, False
+        if self._air is not None:
+            if t < self._air.end:
+                return self._remember(Phase(APPROACH, np.ones(6), self._air(t)))
+            self._air = None
+        last = self.segment_index == len(self.job.segments) - 1
+        if self._settled is not None and t >= self._follow[1] and not last:
+            return self._remember(self._lift(t, offset))
+        before = self.mode
+        phase = super().update(t, wrench, offset, offset_rate)
+        if before == APPROACH and self.mode != APPROACH:
+            self._worked = self.segment_index
+            self.contacts.append((self.segment_index, t))
+        return self._remember(phase)
+
+    def _remember(self, phase: Phase) -> Phase:
+        self._last_ref = phase.desired
+        return phase
+
+    def _lift(self, t: float, offset: np.ndarray | None) -> Phase:
+        """End the segment in hand: lift off from the command, and plan the way to the next."""
+        assert self._last_ref is not None
+        k = self.segment_index
+        seg = self.job.segments[k]
+        ref = self._last_ref
+        start = ref.position.copy()
+        if offset is not None and self.transferred is not None:
+            start = start + self.on_force_axes(offset)  # the command: X is taken over
+            self._clear_transfer = True
+        else:
+            self.transferred = None
+        self._worked = -1
+        lifted = seg.points[-1] + self.job.clearance * seg.normals[-1]
+        way = [start, *self._plans[k + 1]] if np.linalg.norm(lifted - start) > 1e-9 else self._plans[k + 1]
+        self._begin_segment(k + 1, t, start, ref.rotation, way)
+        assert self._air is not None
+        return Phase(APPROACH, np.ones(6), self._air(t))
+
+    def _along_path(self, t: float, rest: Phase) -> Phase:
+        """The settled phase, then the segment's strokes once its dwell is over."""
+        k = self.segment_index
+        seg = self.job.segments[k]
+        if not math.isfinite(self._follow[0]):  # the switch has just ended
+            begin = t + self.job.dwell
+            end = begin + self.job.duration(k)
+            self._follow = (begin, end)
+            self.path_start = begin
+            self.windows.append((k, begin, end))
+            self._sink = float((seg.points[0] - rest.desired.position) @ seg.normals[0])
+        if self._target is not None:
+            return super()._along_path(t, rest)
+        tau = t - self._follow[0]
+        if tau <= 0.0:
+            return rest
+        point, normal, tangent, sd, sdd, lean = self.job.at(k, tau)
+        turn = minimal_rotation(seg.normals[0], normal)
+        rotation = turn @ rest.desired.rotation
+        if lean != 0.0:
+            rotation = axis_rotation(_unit(np.cross(normal, tangent)), lean) @ rotation
+        if self._task0 is not None:
+            self.task_rotation = minimal_rotation(self.plane.normal, normal) @ self._task0
+        self.desired_wrench[:3] = self.desired_force * normal
+        self.contact_normal = normal
+        vel, acc = np.zeros(6), np.zeros(6)
+        vel[:3], acc[:3] = sd * tangent, sdd * tangent
+        position = point - self._sink * normal
+        return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    out: np.ndarray = v / n if n > 1e-12 else np.array([0.0, 1.0, 0.0])
+    return out

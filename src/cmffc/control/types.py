@@ -73,6 +73,8 @@ class Command(NamedTuple):
         desired_force: the desired contact-force magnitude in use [N] (NaN if none).
         object_stiffness_estimate: an adaptive policy's estimate of Km [N/m] (NaN if none).
         object_damping_estimate: its estimate of Bm [N·s/m] (NaN if none).
+        segment: the index of the path's segment being worked (from its contact until
+            the tool lifts off), −1 in the air.
     """
 
     mode: Mode
@@ -86,6 +88,7 @@ class Command(NamedTuple):
     desired_force: float = math.nan
     object_stiffness_estimate: float = math.nan
     object_damping_estimate: float = math.nan
+    segment: int = -1
 
 
 @dataclass(frozen=True)

@@ -10,14 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from cmffc.analysis.metrics import PathSummary, summarise_path
+from cmffc.analysis.metrics import PathSummary, SegmentSummary, summarise_job, summarise_path
 from cmffc.control.cmffc import CartesianCmffc, JointCmffc
 from cmffc.control.damping import DampingPolicy
 from cmffc.control.hcc import Hcc
 from cmffc.control.input_stage import Compensation
 from cmffc.control.references import Approach414
 from cmffc.control.safety import Guard, Limits
-from cmffc.control.supervisor import Supervisor
+from cmffc.control.supervisor import JobSupervisor, Supervisor
 from cmffc.control.types import Controller, Sample, TargetTaking
 from cmffc.exceptions import ConfigError, SimulationDiverged
 from cmffc.model.robot import Robot
@@ -25,7 +25,7 @@ from cmffc.model.robots import load_robot
 from cmffc.model.robots.named import ARMS
 from cmffc.model.spatial import abc_to_rotation
 from cmffc.scenario.checks import check_force_axes, check_numerics, check_reachable
-from cmffc.scenario.objects import approach_distance, path_of, task_rotation, workpiece
+from cmffc.scenario.objects import approach_distance, job_of, path_of, task_rotation, workpiece
 from cmffc.scenario.policies import (
     IMPACT_MARGIN,
     FirstImpact,
@@ -44,7 +44,7 @@ from cmffc.sim.servo import make_servo
 from cmffc.world.sensor import Mount, SimulatedSensor, ToolLoad
 from cmffc.world.surfaces import Surface
 
-__all__ = ["Built", "build", "cartesian_controller", "run", "sensor_mount"]
+__all__ = ["Built", "build", "cartesian_controller", "robot_of", "run", "sensor_mount"]
 
 
 @dataclass
@@ -112,14 +112,40 @@ class Built:
     def path_summary(self, result: SimulationResult) -> PathSummary:
         """The stroke's metrics of a run of this scenario (`summarise_path()`).
 
+        For a planned job, the worst segment's (`job_summary()`): the largest force RMS
+        error, force error, path error and tool angle, and the contact losses within the
+        segments summed.
+
         Raises:
             ConfigError: the scenario has no ``[path]``, or the stroke never started.
         """
         path, spec = self.supervisor.path, self.scenario.path
+        if isinstance(self.supervisor, JobSupervisor) and spec is not None:
+            segments = self.job_summary(result)
+            worst = max(segments, key=lambda s: s.path.force_rms_error).path
+            return PathSummary(
+                worst.force_rms_error,
+                max(s.path.force_max_error for s in segments),
+                sum(s.contact_losses for s in segments),
+                max(s.path.path_error_rms for s in segments),
+                max(s.path.tool_angle_error_max_deg for s in segments),
+                sum(s.path.samples for s in segments),
+            )
         if path is None or spec is None:
             raise ConfigError("summarise_path: the scenario has no [path]")
         start = self.supervisor.path_start
         return summarise_path(result, path, start, self.plane, self.robot, spec.tilt)
+
+    def job_summary(self, result: SimulationResult) -> list[SegmentSummary]:
+        """Each segment's metrics of a planned job's run (`summarise_job()`).
+
+        Raises:
+            ConfigError: the scenario's path is not a planned job, or no segment started.
+        """
+        sup, spec = self.supervisor, self.scenario.path
+        if not isinstance(sup, JobSupervisor) or spec is None:
+            raise ConfigError("job_summary: the scenario's path is not planned on a mesh part")
+        return summarise_job(result, sup.windows, sup.contacts, self.plane, self.robot, spec.tilt)
 
     def run(self) -> SimulationResult:
         """Simulate the scenario.
@@ -147,7 +173,12 @@ class Built:
         return result
 
 
-def _robot(spec: RobotSpec, folder: Path) -> Robot:
+def robot_of(spec: RobotSpec, folder: Path) -> Robot:
+    """The arm of ``[robot]`` (model files relative to ``folder``).
+
+    Raises:
+        ConfigError: naming robot.model, when it cannot be loaded.
+    """
     try:
         return load_robot(
             spec.model,
@@ -251,7 +282,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
             a controller without the servo it needs.
     """
     folder = folder or Path.cwd()
-    robot = _robot(scenario.robot, folder)
+    robot = robot_of(scenario.robot, folder)
     q0 = start_pose(scenario.robot, robot)
     start = robot.pose(q0)
     direction = np.asarray(scenario.object.direction) / np.linalg.norm(scenario.object.direction)
@@ -289,6 +320,11 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
         else:
             servo = _servo(resolved.servo, robot, c.type)
             controller = JointCmffc(robot, supervisor, dt=sim.dt, policy=critical, **gains)
+    if isinstance(supervisor, JobSupervisor):  # every waypoint reached, or no run
+        from cmffc.analysis.reach import reach
+        from cmffc.scenario.planning import check_reach
+
+        check_reach(reach(robot, q0, start[:3, :3], supervisor.job.segments))
     substeps = sim.servo_substeps if servo else 1
     sensor_delay = resolved.sensor.delay if resolved.sensor is not None else 0.0
     settings = Settings(
@@ -353,21 +389,27 @@ def _supervisor(
     stop_time: Callable[[float, float], float] | None = None,
 ) -> Supervisor:
     c = scenario.controller
+    common: dict[str, Any] = {
+        "force_axes": tuple(c.force_axes),
+        "compliance_phase": c.type != "hcc" and c.damping_policy != "adaptive",
+        "contact_threshold": c.contact_threshold,
+        "switch_ratio": c.switch_ratio,
+        "switch_time": None if c.switch_time == "auto" else float(c.switch_time),
+        "target": "rest" if c.damping_policy == "adaptive" else "balanced",
+        "transfer": c.switch_transfer == "offset",
+        "task_rotation": task_rotation(scenario, plane.normal),
+        "stop_time": stop_time,
+    }
+    job = job_of(scenario, plane, folder)
+    if job is not None:  # a planned job: segments on the part, air moves between them
+        return JobSupervisor(approach, plane, c.desired_force, job, **common)
     return Supervisor(
         approach,
         plane,
         c.desired_force,
-        force_axes=tuple(c.force_axes),
-        compliance_phase=c.type != "hcc" and c.damping_policy != "adaptive",
-        contact_threshold=c.contact_threshold,
-        switch_ratio=c.switch_ratio,
-        switch_time=None if c.switch_time == "auto" else float(c.switch_time),
-        target="rest" if c.damping_policy == "adaptive" else "balanced",
-        transfer=c.switch_transfer == "offset",
         path=path_of(scenario, plane.normal, folder),
-        task_rotation=task_rotation(scenario, plane.normal),
         tilt=math.radians(scenario.path.tilt) if scenario.path else 0.0,
-        stop_time=stop_time,
+        **common,
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -11,12 +12,28 @@ from cmffc.control.paths import Path as Path_
 from cmffc.exceptions import ConfigError
 from cmffc.model.spatial import abc_to_rotation
 from cmffc.scenario.schema import Scenario
-from cmffc.scenario.shapes import HeightFieldSpec, MeshSpec
+from cmffc.control.paths import SurfaceJob
+from cmffc.control.planning import Plan, cl_segments, mesh_boundary, mesh_raster, read_cl
+from cmffc.scenario.shapes import (
+    ClSpec,
+    HeightFieldSpec,
+    MeshBoundarySpec,
+    MeshRasterSpec,
+    MeshSpec,
+    WaypointsSpec,
+)
 from cmffc.world.heightfield import HeightField, load_heightfield
 from cmffc.world.mesh import LoadedMesh, MeshSurface, load_mesh, placed
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
-__all__ = ["approach_distance", "path_of", "task_rotation", "workpiece"]
+__all__ = [
+    "approach_distance",
+    "job_of",
+    "path_of",
+    "plan_of",
+    "task_rotation",
+    "workpiece",
+]
 
 
 def task_rotation(scenario: Scenario, normal: np.ndarray) -> np.ndarray | None:
@@ -55,6 +72,8 @@ def path_of(scenario: Scenario, normal: np.ndarray, folder: Path | None) -> Path
         return CirclePath(u, v, p.radius, p.speed, p.ramp_time, p.turns, p.dwell)
     if p.shape == "raster":
         return raster(u, v, p.length, p.rows, p.spacing, p.speed, p.ramp_time, p.dwell)
+    if not isinstance(p, WaypointsSpec):  # planned on a mesh: a job, not a stroke
+        return None
     uv = _waypoints((folder or Path.cwd()) / p.file)
     points = np.outer(uv[:, 0], u) + np.outer(uv[:, 1], v)
     return WaypointPath(points, p.speed, p.ramp_time, p.dwell)
@@ -196,3 +215,72 @@ def approach_distance(scenario: Scenario, surface: Surface, start: np.ndarray) -
     if isinstance(obj, MeshSpec):
         return float(np.linalg.norm(surface.point - np.asarray(start, dtype=float)))
     return float(obj.distance)
+
+
+def plan_of(scenario: Scenario, surface: Surface, folder: Path | None = None) -> Plan | None:
+    """The planned path of ``[path]`` on a mesh part (rows, outline or CL data), or None.
+
+    Raises:
+        ConfigError: what the planner or the CL reader refuses.
+    """
+    p, obj = scenario.path, scenario.object
+    if not isinstance(p, MeshRasterSpec | MeshBoundarySpec | ClSpec):
+        return None
+    if not (isinstance(obj, MeshSpec) and isinstance(surface, MeshSurface)):
+        raise ConfigError(f"path.shape = {p.shape!r} needs object.shape = 'mesh'")
+    key = (p.model_dump_json(), obj.model_dump_json(), str(folder))
+    for known, plan in _PLANS:  # a build plans once: the supervisor and the reach share it
+        if known[0] is surface and known[1] == key:
+            return plan
+    plan = _plan(p, obj, surface, folder)
+    _PLANS.insert(0, ((surface, key), plan))
+    del _PLANS[4:]
+    return plan
+
+
+_PLANS: list[tuple[tuple[Surface, tuple[str, str, str]], Plan]] = []
+
+
+def _plan(
+    p: MeshRasterSpec | MeshBoundarySpec | ClSpec,
+    obj: MeshSpec,
+    surface: MeshSurface,
+    folder: Path | None,
+) -> Plan:
+    if isinstance(p, MeshRasterSpec):
+        return mesh_raster(
+            surface,
+            obj.direction,
+            p.direction,
+            p.spacing,
+            p.point_spacing,
+            margin=p.margin,
+            region_angle=p.region_angle,
+        )
+    if isinstance(p, MeshBoundarySpec):
+        return mesh_boundary(
+            surface, obj.direction, p.point_spacing, margin=p.margin, region_angle=p.region_angle
+        )
+    file = (folder or Path.cwd()) / p.file
+    cl = read_cl(file)
+    rotation = abc_to_rotation(*obj.rotation)
+    segments = cl_segments(cl, surface, rotation, obj.position, str(file))
+    return Plan(tuple(segments))
+
+
+def job_of(scenario: Scenario, surface: Surface, folder: Path | None = None) -> SurfaceJob | None:
+    """The job of a planned ``[path]`` (its segments and timing), or None for a stroke."""
+    plan = plan_of(scenario, surface, folder)
+    p = scenario.path
+    if plan is None or p is None:
+        return None
+    assert isinstance(p, MeshRasterSpec | MeshBoundarySpec | ClSpec)
+    return SurfaceJob(
+        plan.segments,
+        p.speed,
+        p.ramp_time,
+        p.dwell,
+        p.clearance,
+        p.air_speed,
+        math.radians(p.tilt),
+    )

@@ -17,6 +17,7 @@ from pydantic import BaseModel, Field, ValidationError, field_validator, model_v
 
 from cmffc.exceptions import ConfigError
 from cmffc.scenario.shapes import (
+    PLANNED,
     VARIANTS,
     Finite,
     NonNegative,
@@ -304,6 +305,15 @@ class Scenario(Strict):
         default=None,
     )
     simulation: SimulationSpec = SimulationSpec()
+
+    @model_validator(mode="after")
+    def _planned_on_a_mesh(self) -> Scenario:
+        if self.path is not None and self.path.shape in PLANNED and self.object.shape != "mesh":
+            raise ValueError(
+                f"path.shape = {self.path.shape!r} is planned on a mesh part; it needs "
+                f"object.shape = 'mesh', not {self.object.shape!r}"
+            )
+        return self
 
     @model_validator(mode="after")
     def _threshold_above_noise(self) -> Scenario:

@@ -21,11 +21,15 @@ from pydantic import (
 )
 
 __all__ = [
+    "PLANNED",
     "VARIANTS",
     "CircleSpec",
+    "ClSpec",
     "CylinderSpec",
     "HeightFieldSpec",
     "LineSpec",
+    "MeshBoundarySpec",
+    "MeshRasterSpec",
     "MeshSpec",
     "ObjectSpec",
     "PathSpec",
@@ -234,6 +238,64 @@ class CircleSpec(_Path):
     turns: Positive = key("how many times round", default=1.0)
 
 
+class _PlannedPath(_Path):
+    """A path planned on a mesh part: contact segments, with air moves between them."""
+
+    clearance: Positive = key(
+        "how far the tool lifts off between segments, and how far above a segment's first "
+        "waypoint its approach starts",
+        "m",
+        default=0.01,
+    )
+    air_speed: Positive = key("the speed of the moves in the air", "m/s", default=0.05)
+
+
+class MeshRasterSpec(_PlannedPath):
+    """Rows planned on a mesh part: cut by parallel planes, split at holes, as a snake."""
+
+    shape: Literal["mesh-raster"] = key("the path's kind")
+    spacing: Positive = key("the distance between the rows, across direction", "m")
+    point_spacing: Positive = key("the distance between waypoints along a row", "m", default=0.002)
+    margin: NonNegative = key("how far inside the region's edge the rows end", "m", default=0.0)
+    region_angle: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = key(
+        "the worked region: the faces whose normals lie within this angle of the direction "
+        "facing the approach (-object.direction)",
+        "deg",
+        default=80.0,
+    )
+
+
+class MeshBoundarySpec(_PlannedPath):
+    """One pass along each loop of a mesh part's region edge (the outer edge first)."""
+
+    shape: Literal["mesh-boundary"] = key("the path's kind")
+    direction: Vector3 = key(
+        "the direction the tilt leans along at the start (the pass follows the edge)",
+        default=[1.0, 0.0, 0.0],
+    )
+    point_spacing: Positive = key("the distance between waypoints", "m", default=0.002)
+    margin: NonNegative = key("how far inside the region's edge the pass runs", "m", default=0.0)
+    region_angle: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = key(
+        "the worked region: faces within this angle of facing the approach", "deg", default=80.0
+    )
+
+
+class ClSpec(_PlannedPath):
+    """A CAM system's tool path: APT CL data, or a CSV of points and tool vectors."""
+
+    shape: Literal["cl"] = key("the path's kind")
+    file: str = key(
+        "the CL file, relative to the scenario file: APT records (.cls, .apt, .cl: GOTO, "
+        "RAPID, FEDRAT, UNITS, MULTAX, END/FINI) or a CSV of x, y, z [m], i, j, k; in the "
+        "part's frame, placed with it"
+    )
+    direction: Vector3 = key(
+        "the direction the tilt leans along at the start (the CL points give the path)",
+        default=[1.0, 0.0, 0.0],
+    )
+    speed: Positive = key("the cruising speed where the file gives no FEDRAT", "m/s")
+
+
 def _shape(default: str) -> Any:
     def tag(value: Any) -> str:
         if isinstance(value, dict):
@@ -257,6 +319,9 @@ VARIANTS: dict[str, dict[str, type[Strict]]] = {
         "raster": RasterSpec,
         "waypoints": WaypointsSpec,
         "circle": CircleSpec,
+        "mesh-raster": MeshRasterSpec,
+        "mesh-boundary": MeshBoundarySpec,
+        "cl": ClSpec,
     },
 }
 
@@ -269,11 +334,16 @@ ObjectSpec = Annotated[
     | Annotated[MeshSpec, Tag("mesh")],
     _shape("plane"),
 ]
+#: The path kinds planned on a mesh part (``object.shape = "mesh"``).
+PLANNED = ("mesh-raster", "mesh-boundary", "cl")
 #: A path along the surface: one class per kind, chosen by ``shape`` (default ``"line"``).
 PathSpec = Annotated[
     Annotated[LineSpec, Tag("line")]
     | Annotated[RasterSpec, Tag("raster")]
     | Annotated[WaypointsSpec, Tag("waypoints")]
-    | Annotated[CircleSpec, Tag("circle")],
+    | Annotated[CircleSpec, Tag("circle")]
+    | Annotated[MeshRasterSpec, Tag("mesh-raster")]
+    | Annotated[MeshBoundarySpec, Tag("mesh-boundary")]
+    | Annotated[ClSpec, Tag("cl")],
     _shape("line"),
 ]

@@ -56,6 +56,8 @@ class SimulationResult:
         position: actual tool point [m], (samples, 3).
         q: joint angles [rad], (samples, n).
         status: what a safety guard did per sample (empty when nothing).
+        segment: the index of the path's segment being worked per sample (from its
+            contact until the tool lifts off; a single stroke is segment 0), −1 in the air.
         diagnostics: what the controller counted (floored damping, safety events).
         meta: free-form information a caller adds (parameters of a study, ...).
     """
@@ -77,6 +79,7 @@ class SimulationResult:
     position: np.ndarray
     q: np.ndarray
     status: np.ndarray
+    segment: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -95,6 +98,7 @@ class SimulationResult:
             damping=nan(6),
             selection=nan(6),
             mode=np.full(samples, "", dtype="<U10"),
+            segment=np.full(samples, -1, dtype=int),
             command_position=nan(3),
             command_velocity=nan(6),
             command_acceleration=nan(6),
@@ -131,6 +135,7 @@ class SimulationResult:
         self.damping[k] = command.damping
         self.selection[k] = command.selection
         self.mode[k] = command.mode
+        self.segment[k] = command.segment
         ref = command.cartesian
         if ref is not None:
             self.command_position[k] = ref.position
@@ -226,6 +231,7 @@ class SimulationResult:
             "contact_force": self.contact_force,
             "desired_force": self.desired_force_trace,
             "mode": self.mode,
+            "segment": self.segment if self.segment.size == self.t.size else np.full(self.t.size, -1),
             "status": self.status,
         }
         for i, axis in enumerate(AXES):

@@ -29,7 +29,9 @@ face's own: a box's faces keep their flat normals, so its edges are edges.
 **Fast enough for the servo.** The plant asks for the depth up to 16 times per controller
 sample. The face under the tool is found by walking from the last one across the edge
 whose barycentric coordinate is most negative (a step or none per call); a k-d tree of
-face centroids seeds the walk when the tool jumps. The arithmetic is on Python floats,
+face centroids seeds the walk from the nearest face when the point moved more than two
+mean edge lengths since the last query (walking from afar could end on the part's far
+side, whose face also has the point over it). The arithmetic is on Python floats,
 face by face, as `Plane`'s is.
 
 The depth of a tool point x is $\delta = (s(b) - x)\cdot n(b)$. Past an open mesh's
@@ -280,6 +282,26 @@ def _neighbours(faces: np.ndarray) -> np.ndarray:
     return out.reshape(m, 3)
 
 
+def _sharp_edges(faces: np.ndarray, neighbours: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(M, 3): whether the edge opposite each corner is sharp (or a border).
+
+    An edge is smooth when both faces give its two vertices the same corner normals.
+    """
+    m = len(faces)
+    out = np.ones((m, 3), dtype=bool)
+    for k in range(3):
+        g = neighbours[:, k]
+        inside = np.flatnonzero(g >= 0)
+        smooth = np.ones(inside.size, dtype=bool)
+        for j in ((k + 1) % 3, (k + 2) % 3):
+            vertex = faces[inside, j]
+            match = faces[g[inside]] == vertex[:, None]  # which corner of g it is
+            theirs = corners[g[inside]][match]  # (inside, 3)
+            smooth &= np.einsum("ij,ij->i", corners[inside, j], theirs) > 1.0 - 1e-12
+        out[inside, k] = ~smooth
+    return out
+
+
 class MeshSurface(Surface):
     r"""A part given as a triangle mesh, read as a smooth surface (see the module doc).
 
@@ -350,6 +372,7 @@ class MeshSurface(Surface):
             v, f, self.face_normals, math.cos(math.radians(feature_angle))
         )
         self.neighbours = _neighbours(f)
+        self.sharp = _sharp_edges(f, self.neighbours, self.corner_normals)
         p = v[f]
         cn = self.corner_normals
         self._kappa = np.stack(  # κ01, κ12, κ02 per face
@@ -372,6 +395,7 @@ class MeshSurface(Surface):
         self._e1, self._e2 = e1, e2
         self._tree = cKDTree(p.mean(axis=1))
         self.edge_length = float(np.mean(np.linalg.norm(e1, axis=1)))
+        self._jump2 = (2.0 * self.edge_length) ** 2
         self._rows: dict[int, tuple[float, ...]] = {}
         self._face = 0
         self._key: tuple[float, float, float] | None = None
@@ -416,6 +440,7 @@ class MeshSurface(Surface):
                     *self.corner_normals[face].ravel().tolist(),
                     *self._kappa[face].tolist(),
                     *[float(n) for n in self.neighbours[face]],
+                    *[float(e) for e in self.sharp[face]],
                 ]
             )
             self._rows[face] = row
@@ -431,7 +456,13 @@ class MeshSurface(Surface):
         key = (x, y, z)
         if key == self._key:
             return self._result
-        result = self._locate(x, y, z, self._face)
+        face = self._face
+        last = self._key
+        if last is None or (
+            (x - last[0]) ** 2 + (y - last[1]) ** 2 + (z - last[2]) ** 2 > self._jump2
+        ):  # a jump: walking from afar could end on another sheet of the part (its back)
+            face = self._seed(x, y, z)
+        result = self._locate(x, y, z, face)
         if result is None:  # lost (a jump): start again from the nearest centroid
             result = self._locate(x, y, z, self._seed(x, y, z))
             if result is None:  # pragma: no cover - a walk from the nearest face ends
@@ -462,14 +493,60 @@ class MeshSurface(Surface):
                 return (-math.inf, float(n[0]), float(n[1]), float(n[2]), face)
             if nxt in visited:
                 # outside a convex edge or vertex, where no face's plane has the point
-                # over it: the nearest point of the surface's edge, by clamping
+                # over it: at a sharp edge minus the distance to the edge point (by
+                # clamping); at a smooth one the patch goes on across it, clamped to it
                 self._face = face
+                if r[30 + corner] > 0.0:
+                    return self._off_edge(face, nxt, x, y, z)
                 b0, b1, b2 = max(b0, 0.0), max(b1, 0.0), max(b2, 0.0)
                 total = b0 + b1 + b2
                 return self._on_face(r, face, x, y, z, b0 / total, b1 / total, b2 / total)
             visited.append(face)
             face = nxt
         return None
+
+    def _clamped(self, face: int, x: float, y: float, z: float) -> tuple[float, ...]:
+        """The patch point of ``face`` nearest the foot of (x, y, z) clamped into it, and
+        the point's height over the face's plane [m]."""
+        r = self._row(face)
+        dx, dy, dz = x - r[0], y - r[1], z - r[2]
+        b1 = r[3] * dx + r[4] * dy + r[5] * dz
+        b2 = r[6] * dx + r[7] * dy + r[8] * dz
+        b = [max(1.0 - b1 - b2, 0.0), max(b1, 0.0), max(b2, 0.0)]
+        total = sum(b)
+        b0, b1, b2 = b[0] / total, b[1] / total, b[2] / total
+        fx = r[0] + b1 * r[9] + b2 * r[12]
+        fy = r[1] + b1 * r[10] + b2 * r[13]
+        fz = r[2] + b1 * r[11] + b2 * r[14]
+        depth, nx, ny, nz, _ = self._on_face(r, face, fx, fy, fz, b0, b1, b2)
+        n = self.face_normals[face]
+        height = dx * n[0] + dy * n[1] + dz * n[2]
+        return fx + depth * nx, fy + depth * ny, fz + depth * nz, height
+
+    def _off_edge(
+        self, face: int, other: int, x: float, y: float, z: float
+    ) -> tuple[float, float, float, float, int]:
+        """Near a sharp edge over neither face: inside behind both faces' planes, else
+        outside at minus the distance to the nearer of their clamped patch points."""
+        best = None
+        heights = []
+        for f in (face, other):
+            sx, sy, sz, height = self._clamped(f, x, y, z)
+            heights.append((height, f))
+            dx, dy, dz = x - sx, y - sy, z - sz
+            distance = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if best is None or distance < best[0]:
+                best = (distance, dx, dy, dz, f)
+        assert best is not None
+        top, f = max(heights)
+        if top <= 0.0:  # behind both planes: inside, as deep as the nearer plane
+            n = self.face_normals[f]
+            return -top, float(n[0]), float(n[1]), float(n[2]), f
+        distance, dx, dy, dz, f = best
+        if distance == 0.0:
+            n = self.face_normals[f]
+            return 0.0, float(n[0]), float(n[1]), float(n[2]), f
+        return -distance, dx / distance, dy / distance, dz / distance, f
 
     def _on_face(
         self,
@@ -504,6 +581,50 @@ class MeshSurface(Surface):
             )
         out: np.ndarray = np.asarray(position, dtype=float) + depth * n
         return out, n
+
+    def project(self, points: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Points (N, 3) [m] moved along the normal onto the smooth surface.
+
+        Returns the surface points [m], the outward normals there and the index of the face
+        under each; a point past an open part's border stays where it is, with face −1.
+        """
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        out, normals = np.empty_like(p), np.empty_like(p)
+        faces = np.empty(len(p), dtype=np.int64)
+        for i, x in enumerate(p):
+            depth, nx, ny, nz, face = self._query(x)
+            normals[i] = (nx, ny, nz)
+            if math.isfinite(depth):
+                out[i], faces[i] = x + depth * normals[i], face
+            else:
+                out[i], faces[i] = x, -1
+        return out, normals, faces
+
+    def on_faces(
+        self, points: npt.ArrayLike, faces: npt.ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Points (N, 3) [m] moved onto the smooth patches of the given faces (N,).
+
+        Each point's foot on its face's plane (clamped into the triangle) is carried onto
+        the face's patch; returns the surface points [m] and the outward normals there.
+        A planner that knows which face a point came from uses this rather than
+        `project`, which near a sharp edge may choose the face beyond it.
+        """
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        f = np.asarray(faces, dtype=np.int64).reshape(-1)
+        out, normals = np.empty_like(p), np.empty_like(p)
+        for i, (x, face) in enumerate(zip(p, f, strict=True)):
+            r = self._row(int(face))
+            d = x - np.array(r[0:3])
+            b1 = r[3] * d[0] + r[4] * d[1] + r[5] * d[2]
+            b2 = r[6] * d[0] + r[7] * d[1] + r[8] * d[2]
+            b = np.clip([1.0 - b1 - b2, b1, b2], 0.0, None)
+            b = b / b.sum()
+            flat = np.array(r[0:3]) + b[1] * np.array(r[9:12]) + b[2] * np.array(r[12:15])
+            depth, nx, ny, nz, _ = self._on_face(r, int(face), *flat.tolist(), *b.tolist())
+            normals[i] = (nx, ny, nz)
+            out[i] = flat + depth * normals[i]  # the patch's point over the clamped foot
+        return out, normals
 
     def penetration(self, position: np.ndarray) -> float:
         """Depth δ [m] of the tool point below the surface (negative outside; −inf off the part)."""
