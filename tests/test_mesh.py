@@ -315,20 +315,3 @@ def test_a_bad_part_in_a_scenario_is_one_line_from_the_cli(tmp_path):
     assert done.returncode == 2
     assert "Traceback" not in done.stderr
     assert "nowhere.stl' does not exist" in done.stderr
-
-
-def test_the_shipped_cad_part_is_polished_to_the_polishing_targets():
-    from cmffc.scenario import build, load
-
-    example = Path(__file__).parents[1] / "examples" / "mesh" / "polish-freeform-ur5.toml"
-    spec, folder = load(example)
-    built = build(spec, folder)
-    result = built.run()
-    p = built.path_summary(result)
-    assert p.samples > 1000
-    assert p.force_rms_error <= 0.03 * 10.0
-    assert p.contact_losses == 0
-    assert p.tool_angle_error_max_deg <= 2.0
-    assert p.path_error_rms <= 1e-3
-    normals = np.array([built.plane.surface_normal(q) for q in result.position[-900:]])
-    assert np.degrees(np.arccos(np.clip(normals @ built.plane.normal, -1, 1)).max()) > 6.0

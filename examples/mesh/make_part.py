@@ -3,8 +3,8 @@
 The part is what a CAD export of a small mould insert looks like: a closed solid, 100 mm
 by 60 mm, 15 mm thick under a free-form top (an 8-mm dome with a 2-mm wave across it),
 with a hole of 10 mm radius through it at (10, 12) mm. The top is meshed ring by ring
-between the hole's circle and the plate's outline (96 points round, 30 rings), so the hole
-is round and the faces are about 0.7 mm to 4 mm across. Binary STL, millimetres, the
+between the hole's circle and the plate's outline (192 points round, 40 rings), so the hole
+is round and the faces are about 0.3 mm to 2 mm across. Binary STL, millimetres, the
 file's z up. Run it from this folder:
 
     python make_part.py
@@ -21,7 +21,7 @@ HALF = np.array([50.0, 30.0])  # the plate's half sizes [mm]
 HOLE_CENTRE = np.array([10.0, 12.0])
 HOLE_RADIUS = 10.0
 THICKNESS = 15.0
-AROUND, RINGS = 96, 30
+AROUND, RINGS = 192, 40
 
 
 def top_height(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -475,8 +475,13 @@ def plot_plan(
         ax.plot(*(seg * mm).T, color="0.3", linewidth=0.8, label="segments" if k == 0 else None)
     for k in range(1, len(segments)):  # the air moves, as straight dashes
         gap = np.vstack([segments[k - 1][-1], segments[k][0]]) * mm
-        ax.plot(*gap.T, color="tab:blue", linestyle=":", linewidth=0.8,
-                label="air moves" if k == 1 else None)
+        ax.plot(
+            *gap.T,
+            color="tab:blue",
+            linestyle=":",
+            linewidth=0.8,
+            label="air moves" if k == 1 else None,
+        )
     ok = np.asarray(reached, dtype=bool)
     if points.size:
         ax.scatter(*(points[ok] * mm).T, s=3, color="tab:green", label="reached")

@@ -92,7 +92,9 @@ class Reach:
         return float(np.min(kept)) if kept.size else math.nan
 
 
-def _solve(robot: Robot, q: np.ndarray, point: np.ndarray, rotation: np.ndarray) -> np.ndarray | None:
+def _solve(
+    robot: Robot, q: np.ndarray, point: np.ndarray, rotation: np.ndarray
+) -> np.ndarray | None:
     """Newton's inverse kinematics from ``q``; None if it does not converge."""
     for _ in range(_NEWTON_STEPS):
         pose = robot.pose(q)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 import numpy.typing as npt
@@ -385,7 +386,7 @@ def _strokes(segment: SurfaceSegment, speed: float, ramp: float) -> list[_Stroke
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     turn = np.degrees(np.arccos(np.clip(np.sum(d[:-1] * d[1:], axis=1), -1.0, 1.0)))
     cuts = [0, *(int(i) + 1 for i in np.flatnonzero(turn > CORNER_DEG)), len(p) - 1]
-    return [_Stroke(p[a : b + 1], n[a : b + 1], speed, ramp) for a, b in zip(cuts, cuts[1:])]
+    return [_Stroke(p[a : b + 1], n[a : b + 1], speed, ramp) for a, b in pairwise(cuts)]
 
 
 @dataclass(frozen=True)
@@ -442,7 +443,9 @@ class SurfaceJob:
         """How long segment ``k``'s strokes take [s] (without its approach and dwell)."""
         return float(sum(s.duration for s in self.strokes(k)))
 
-    def at(self, k: int, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+    def at(
+        self, k: int, t: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
         """Segment ``k`` at ``t`` [s] into its strokes.
 
         Returns the point [m] and normal on the part, the unit tangent of travel, the

@@ -41,9 +41,9 @@ __all__ = [
     "EDGE_TOLERANCE",
     "ClPath",
     "Plan",
+    "cl_segments",
     "mesh_boundary",
     "mesh_raster",
-    "cl_segments",
     "read_cl",
     "region_faces",
 ]
@@ -94,8 +94,13 @@ def region_faces(surface: MeshSurface, direction: npt.ArrayLike, region_angle: f
 
 def _boundary_edges(surface: MeshSurface, region: np.ndarray) -> np.ndarray:
     """The region's edge as segments (E, 2, 3) [m]: edges with a region face on one side only."""
+    return _boundary(surface, region)[0]
+
+
+def _boundary(surface: MeshSurface, region: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The region's edge segments (E, 2, 3) [m], wound as their region face, and that face (E,)."""
     faces = surface.faces
-    out = []
+    out, owners = [], []
     for k in range(3):
         neighbour = surface.neighbours[:, k]
         inside = neighbour >= 0
@@ -105,7 +110,8 @@ def _boundary_edges(surface: MeshSurface, region: np.ndarray) -> np.ndarray:
         a = faces[edge_of, (k + 1) % 3]
         b = faces[edge_of, (k + 2) % 3]
         out.append(np.stack([surface.vertices[a], surface.vertices[b]], axis=1))
-    return np.concatenate(out) if out else np.zeros((0, 2, 3))
+        owners.append(np.flatnonzero(edge_of))
+    return np.concatenate(out), np.concatenate(owners)
 
 
 def _distance_to_segments(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -183,27 +189,54 @@ def _slice(
     return lines
 
 
-def _resample(
-    line: np.ndarray, spacing: float, faces: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The polyline's points every ``spacing`` [m] of its length, both ends kept.
-
-    With ``faces`` (the face of each of its pieces), the face each new point lies on.
-    """
-    steps = np.linalg.norm(np.diff(line, axis=0), axis=1)
-    arc = np.concatenate(([0.0], np.cumsum(steps)))
-    count = max(2, int(math.ceil(arc[-1] / spacing)) + 1)
-    s = np.linspace(0.0, arc[-1], count)
-    points = np.column_stack([np.interp(s, arc, line[:, i]) for i in range(3)])
-    if faces is None:
-        return points, None
+def _at(
+    line: np.ndarray, faces: np.ndarray, arc: np.ndarray, s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points of a cut at arc lengths ``s`` [m], and the face each lies on."""
     piece = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(faces) - 1)
-    return points, faces[piece]
+    span = np.maximum(arc[piece + 1] - arc[piece], 1e-15)
+    r = np.clip((s - arc[piece]) / span, 0.0, 1.0)[:, None]
+    return line[piece] + r * (line[piece + 1] - line[piece]), faces[piece]
 
 
 def _onto(surface: MeshSurface, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points moved onto the smooth surface, the normals there, and the faces under them."""
     return surface.project(points)
+
+
+def _onto_region(
+    surface: MeshSurface, region: np.ndarray, points: np.ndarray, candidates: int = 8
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points moved onto the patch of the region's nearest face.
+
+    A point on the region's edge stays on the region's side: walking might choose the
+    face beyond a sharp edge.
+    """
+    from scipy.spatial import cKDTree
+
+    index = np.flatnonzero(region)
+    v, f = surface.vertices, surface.faces[index]
+    tree = cKDTree(v[f].mean(axis=1))
+    _, near = tree.query(points, k=min(candidates, len(index)))
+    near = np.atleast_2d(near).reshape(len(points), -1)
+    best = np.full(len(points), np.inf)
+    face = np.zeros(len(points), dtype=np.int64)
+    for c in range(near.shape[1]):
+        idx = near[:, c]
+        a, b, cc = v[f[idx, 0]], v[f[idx, 1]], v[f[idx, 2]]
+        e1, e2, d = b - a, cc - a, points - a
+        g11, g12, g22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+        r1, r2 = (d * e1).sum(1), (d * e2).sum(1)
+        det = g11 * g22 - g12 * g12
+        b1, b2 = (g22 * r1 - g12 * r2) / det, (g11 * r2 - g12 * r1) / det
+        w = np.clip(np.stack([1 - b1 - b2, b1, b2], 1), 0.0, None)
+        w /= w.sum(1, keepdims=True)
+        q = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * cc
+        distance = np.linalg.norm(points - q, axis=1)
+        better = distance < best
+        best[better], face[better] = distance[better], index[idx[better]]
+    moved, normals = surface.on_faces(points, face)
+    return moved, normals, face
 
 
 def _kept(
@@ -231,7 +264,7 @@ def _kept(
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """The [start, end) index ranges where ``mask`` is true."""
     out, start = [], None
-    for i, m in enumerate(mask.tolist() + [False]):
+    for i, m in enumerate([*mask.tolist(), False]):
         if m and start is None:
             start = i
         elif not m and start is not None:
@@ -274,28 +307,34 @@ def mesh_raster(
     u, v = _frame(d, np.asarray(stroke, dtype=float))
     region = region_faces(surface, d, region_angle)
     if not np.any(region):
-        raise ConfigError(f"no face of {surface.name} faces the approach within {region_angle:g} deg")
+        raise ConfigError(
+            f"no face of {surface.name} faces the approach within {region_angle:g} deg"
+        )
     edges = _boundary_edges(surface, region)
     corners = surface.vertices[np.unique(surface.faces[region])]
     low, high = float(np.min(corners @ v)) + margin, float(np.max(corners @ v)) - margin
     if not high > low:
         raise ConfigError(f"path.margin = {margin:g} m leaves nothing of the region to work")
-    count = max(1, int(math.ceil((high - low) / spacing - 1e-9)))
+    count = max(1, math.ceil((high - low) / spacing - 1e-9))
     first = low + 0.5 * ((high - low) - (count - 1) * spacing)
     offsets = [first + i * spacing for i in range(count)]
     rows: list[list[tuple[np.ndarray, np.ndarray]]] = []
     for offset in offsets:
         pieces = []
         for line, on in _slice(surface, region, v, offset):
-            flat, under = _resample(line, 0.25 * point_spacing, on)
-            assert under is not None
+            arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))))
+            fine = np.linspace(
+                0.0, arc[-1], max(2, math.ceil(arc[-1] / (0.25 * point_spacing)) + 1)
+            )
+            flat, under = _at(line, on, arc, fine)
             points, _ = surface.on_faces(flat, under)
             keep = _kept(surface, region, edges, points, margin, under)
             for a, b in _runs(keep):
                 if b - a < 2:
                     continue
-                piece, faces = _resample(flat[a:b], point_spacing, under[a : b - 1])
-                assert faces is not None
+                length = fine[b - 1] - fine[a]
+                samples = max(2, math.ceil(length / point_spacing) + 1)
+                piece, faces = _at(line, on, arc, np.linspace(fine[a], fine[b - 1], samples))
                 p, n = surface.on_faces(piece, faces)
                 if float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) < 0.5 * point_spacing:
                     continue
@@ -334,9 +373,9 @@ def _joined(
             end = out[-1][0][-1][-1]
             step = p[0] - end
             if 0.0 < float(np.linalg.norm(step)) <= 2.0 * spacing:
-                count = max(2, int(math.ceil(np.linalg.norm(step) / point_spacing)) + 1)
+                count = max(2, math.ceil(np.linalg.norm(step) / point_spacing) + 1)
                 link = end + np.linspace(0.0, 1.0, count)[:, None] * step
-                lp, ln, lf = _onto(surface, link)
+                lp, ln, lf = _onto_region(surface, region, link)
                 if np.all(_kept(surface, region, edges, lp, margin, lf)):
                     out[-1][0].extend([lp[1:-1], p])
                     out[-1][1].extend([ln[1:-1], n])
@@ -345,8 +384,8 @@ def _joined(
     return [SurfaceSegment(np.concatenate(ps), np.concatenate(ns)) for ps, ns in out]
 
 
-def _loops(edges: np.ndarray) -> list[np.ndarray]:
-    """The region's edge segments chained into closed loops of points."""
+def _loops(edges: np.ndarray, owners: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The region's edge segments chained into closed loops: points, and each piece's face."""
     start_of: dict[tuple[float, ...], list[int]] = {}
     for i, (a, _) in enumerate(edges):
         start_of.setdefault(tuple(np.round(a, 10)), []).append(i)
@@ -355,19 +394,19 @@ def _loops(edges: np.ndarray) -> list[np.ndarray]:
     for i in range(len(edges)):
         if used[i]:
             continue
-        chain = [edges[i][0]]
+        chain, faces = [edges[i][0]], []
         j = i
         while not used[j]:
             used[j] = True
-            b = edges[j][1]
-            chain.append(b)
-            nxt = [k for k in start_of.get(tuple(np.round(b, 10)), []) if not used[k]]
+            chain.append(edges[j][1])
+            faces.append(int(owners[j]))
+            nxt = [k for k in start_of.get(tuple(np.round(edges[j][1], 10)), []) if not used[k]]
             if not nxt:
                 break
             j = nxt[0]
         if len(chain) >= 4:
-            loops.append(np.array(chain))
-    loops.sort(key=lambda loop: -float(np.sum(np.linalg.norm(np.diff(loop, axis=0), axis=1))))
+            loops.append((np.array(chain), np.array(faces)))
+    loops.sort(key=lambda loop: -float(np.sum(np.linalg.norm(np.diff(loop[0], axis=0), axis=1))))
     return loops
 
 
@@ -390,18 +429,22 @@ def mesh_boundary(
     if not (math.isfinite(margin) and margin >= 0):
         raise ConfigError(f"path.margin = {margin!r} m; it must be finite and >= 0")
     region = region_faces(surface, direction, region_angle)
-    edges = _boundary_edges(surface, region)
-    loops = _loops(edges)
+    loops = _loops(*_boundary(surface, region))
     if not loops:
         raise ConfigError(f"the region of {surface.name} has no edge to follow")
     segments = []
-    for loop in loops:
-        points, _ = _resample(loop, point_spacing)
-        _, normals, _ = _onto(surface, points)
+    for loop, owners in loops:
+        arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))))
+        count = max(4, math.ceil(arc[-1] / point_spacing) + 1)
+        points, faces = _at(loop, owners, arc, np.linspace(0.0, arc[-1], count))
+        points, normals = surface.on_faces(points, faces)  # on the region's side of the edge
         tangent = np.gradient(points, axis=0)
         inward = np.cross(normals, tangent)  # the faces lie left of their edges' winding
         inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-12)
-        moved, n, _ = _onto(surface, points + margin * inward)
+        if margin == 0.0:
+            moved, n = points, normals
+        else:
+            moved, n, _ = _onto(surface, points + margin * inward)
         if np.linalg.norm(moved[0] - moved[-1]) > 1e-9:
             moved, n = np.vstack([moved, moved[:1]]), np.vstack([n, n[:1]])
         segments.append(SurfaceSegment(moved, n))
@@ -518,9 +561,7 @@ def read_cl(path: str | Path) -> ClPath:
         if name == "UNITS":
             unit = body.upper()
             if unit not in _UNITS:
-                raise ConfigError(
-                    f"{path}:{line}: UNITS/{body}: unknown units; use MM or INCHES"
-                )
+                raise ConfigError(f"{path}:{line}: UNITS/{body}: unknown units; use MM or INCHES")
             scale = _UNITS[unit]
         elif name == "MULTAX":
             flag = body.upper() or "ON"

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from itertools import pairwise
 from typing import NamedTuple
 
 import numpy as np
@@ -520,24 +521,26 @@ class _AirMove:
         self.turn = np.asarray(pin.log3(rotation_from.T @ rotation_to), dtype=float)
         self.start = start
         self.legs: list[tuple[float, float, float]] = []  # (length, speed, duration)
-        for a, b in zip(self.points, self.points[1:]):
+        self._pairs: list[tuple[np.ndarray, np.ndarray]] = []
+        for a, b in pairwise(self.points):
             length = float(np.linalg.norm(b - a))
             if length <= 1e-12:
                 continue
             v = min(speed, length / ramp)
             self.legs.append((length, v, length / v + ramp))
-        legs = [np.linalg.norm(b - a) > 1e-12 for a, b in zip(self.points, self.points[1:])]
-        self._pairs = [(a, b) for (a, b), keep in zip(zip(self.points, self.points[1:]), legs) if keep]
+            self._pairs.append((a, b))
         moving = sum(d for _, _, d in self.legs)
         # a pure turn still takes time: the larger angle at 1 rad/s over a ramp at least
-        self.duration = max(moving, ramp + float(np.linalg.norm(self.turn)) if np.any(self.turn) else 0.0)
+        self.duration = max(
+            moving, ramp + float(np.linalg.norm(self.turn)) if np.any(self.turn) else 0.0
+        )
         self.ramp = ramp
         self.end = start + self.duration
 
     def __call__(self, t: float) -> CartesianReference:
         tau = t - self.start
         position, velocity, acceleration = self.points[-1].copy(), np.zeros(3), np.zeros(3)
-        for (length, speed, duration), (a, b) in zip(self.legs, self._pairs):
+        for (length, speed, duration), (a, b) in zip(self.legs, self._pairs, strict=True):
             if tau <= duration:
                 s, sd, sdd = _stroke(length, speed, self.ramp, tau)
                 d = (b - a) / length
@@ -634,7 +637,9 @@ class JobSupervisor(Supervisor):
             above = seg.points[0] + c * seg.normals[0]
             if k == 0:
                 start = self._first.start
-                plans.append(self._via(start, above) if np.linalg.norm(above - start) > 1e-6 else [start])
+                plans.append(
+                    self._via(start, above) if np.linalg.norm(above - start) > 1e-6 else [start]
+                )
             else:
                 prev = self.job.segments[k - 1]
                 lifted = prev.points[-1] + c * prev.normals[-1]
@@ -664,7 +669,9 @@ class JobSupervisor(Supervisor):
                 self._first.ramp_time,
                 0.0,
             )
-            approach = Approach414(np.eye(4), [0.0, 0.0, 1.0], self._first.speed, self._first.ramp_time)
+            approach = Approach414(
+                np.eye(4), [0.0, 0.0, 1.0], self._first.speed, self._first.ramp_time
+            )
             total += air.duration + approach.time_to_travel(self.job.clearance) + settle
             total += self.job.dwell + self.job.duration(k)
             rotation, position = target, seg.points[-1]
@@ -767,7 +774,11 @@ class JobSupervisor(Supervisor):
             self.transferred = None
         self._worked = -1
         lifted = seg.points[-1] + self.job.clearance * seg.normals[-1]
-        way = [start, *self._plans[k + 1]] if np.linalg.norm(lifted - start) > 1e-9 else self._plans[k + 1]
+        way = (
+            [start, *self._plans[k + 1]]
+            if np.linalg.norm(lifted - start) > 1e-9
+            else self._plans[k + 1]
+        )
         self._begin_segment(k + 1, t, start, ref.rotation, way)
         assert self._air is not None
         return Phase(APPROACH, np.ones(6), self._air(t))

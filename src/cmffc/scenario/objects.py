@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cmffc.control.paths import CirclePath, LinePath, WaypointPath, raster
+from cmffc.control.paths import CirclePath, LinePath, SurfaceJob, WaypointPath, raster
 from cmffc.control.paths import Path as Path_
+from cmffc.control.planning import Plan, cl_segments, mesh_boundary, mesh_raster, read_cl
 from cmffc.exceptions import ConfigError
 from cmffc.model.spatial import abc_to_rotation
 from cmffc.scenario.schema import Scenario
-from cmffc.control.paths import SurfaceJob
-from cmffc.control.planning import Plan, cl_segments, mesh_boundary, mesh_raster, read_cl
 from cmffc.scenario.shapes import (
     ClSpec,
     HeightFieldSpec,

@@ -90,7 +90,9 @@ def plan(scenario: Scenario, folder: Path | None = None) -> PlannedJob:
     )
     study = reach(robot, q0, start[:3, :3], job.segments)
     name = scenario.name or "plan"
-    return PlannedJob(name, robot, q0, surface, planned, job, study, supervisor.estimated_duration())
+    return PlannedJob(
+        name, robot, q0, surface, planned, job, study, supervisor.estimated_duration()
+    )
 
 
 def check_reach(study: Reach) -> None:

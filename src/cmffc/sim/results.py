@@ -231,7 +231,9 @@ class SimulationResult:
             "contact_force": self.contact_force,
             "desired_force": self.desired_force_trace,
             "mode": self.mode,
-            "segment": self.segment if self.segment.size == self.t.size else np.full(self.t.size, -1),
+            "segment": self.segment
+            if self.segment.size == self.t.size
+            else np.full(self.t.size, -1),
             "status": self.status,
         }
         for i, axis in enumerate(AXES):

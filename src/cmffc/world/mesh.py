@@ -506,8 +506,10 @@ class MeshSurface(Surface):
         return None
 
     def _clamped(self, face: int, x: float, y: float, z: float) -> tuple[float, ...]:
-        """The patch point of ``face`` nearest the foot of (x, y, z) clamped into it, and
-        the point's height over the face's plane [m]."""
+        """The patch point over the foot of (x, y, z) on ``face``, clamped into it.
+
+        Returns the point [m] and the height of (x, y, z) over the face's plane [m].
+        """
         r = self._row(face)
         dx, dy, dz = x - r[0], y - r[1], z - r[2]
         b1 = r[3] * dx + r[4] * dy + r[5] * dz
@@ -526,8 +528,11 @@ class MeshSurface(Surface):
     def _off_edge(
         self, face: int, other: int, x: float, y: float, z: float
     ) -> tuple[float, float, float, float, int]:
-        """Near a sharp edge over neither face: inside behind both faces' planes, else
-        outside at minus the distance to the nearer of their clamped patch points."""
+        """The depth near a sharp edge where neither face's plane has the point over it.
+
+        Inside when behind both faces' planes (as deep as the nearer plane), else outside,
+        at minus the distance to the nearer of the two clamped patch points.
+        """
         best = None
         heights = []
         for f in (face, other):

@@ -1,0 +1,353 @@
+"""Paths planned on a part: rows, the outline and CL data; the job that works them."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cmffc.control.paths import SurfaceJob, SurfaceSegment
+from cmffc.control.planning import cl_segments, mesh_boundary, mesh_raster, read_cl
+from cmffc.exceptions import ConfigError
+from cmffc.world.mesh import MeshSurface, load_mesh
+
+trimesh = pytest.importorskip("trimesh")
+
+EXAMPLE = Path(__file__).parents[1] / "examples" / "mesh"
+HOLE_CENTRE, HOLE_RADIUS = np.array([0.010, 0.012]), 0.010  # make_part.py's, in m
+
+
+@pytest.fixture(scope="module")
+def part():
+    """The shipped free-form part in its own frame (m), approached from above."""
+    read = load_mesh(EXAMPLE / "freeform-part.stl", "mm")
+    return MeshSurface(read.vertices, read.faces, [0, 0, 0.1], [0, 0, -1], 1e4, 0.0)
+
+
+@pytest.fixture(scope="module")
+def rows(part):
+    """``cmffc plan``'s rows on the part: 5 mm apart, the whole region (margin 0)."""
+    return mesh_raster(part, [0, 0, -1], [1, 0, 0], 0.005, 0.002)
+
+
+def top(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The part's true top (make_part.py's function) under ``points``: heights [m], normals."""
+    sys.path.insert(0, str(EXAMPLE))
+    try:
+        from make_part import top_height
+    finally:
+        sys.path.pop(0)
+    u, v = points[:, 0] * 1e3, points[:, 1] * 1e3
+    h = 1e-6
+    height = top_height(u, v) * 1e-3
+    du = (top_height(u + h, v) - top_height(u - h, v)) / (2 * h)
+    dv = (top_height(u, v + h) - top_height(u, v - h)) / (2 * h)
+    normals = np.stack([-du, -dv, np.ones_like(du)], axis=1)
+    return height, normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def nearest_on_facets(surface: MeshSurface, points: np.ndarray, candidates: int = 16):
+    """Each point's distance to the facets (flat triangles) and the face and barycentrics
+    of the nearest one, over the faces with the nearest centroids (clamped barycentrics:
+    the point found lies on the triangle, so the distance is an upper bound)."""
+    from scipy.spatial import cKDTree
+
+    v, f = surface.vertices, surface.faces
+    tree = cKDTree(v[f].mean(axis=1))
+    _, near = tree.query(points, k=candidates)
+    best = np.full(len(points), np.inf)
+    face = np.zeros(len(points), dtype=int)
+    bary = np.zeros((len(points), 3))
+    for c in range(candidates):
+        idx = near[:, c]
+        a, b, cc = v[f[idx, 0]], v[f[idx, 1]], v[f[idx, 2]]
+        e1, e2, d = b - a, cc - a, points - a
+        g11, g12, g22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+        r1, r2 = (d * e1).sum(1), (d * e2).sum(1)
+        det = g11 * g22 - g12 * g12
+        b1 = (g22 * r1 - g12 * r2) / det
+        b2 = (g11 * r2 - g12 * r1) / det
+        w = np.clip(np.stack([1 - b1 - b2, b1, b2], 1), 0, None)
+        w /= w.sum(1, keepdims=True)
+        q = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * cc
+        dist = np.linalg.norm(points - q, axis=1)
+        better = dist < best
+        best[better], face[better], bary[better] = dist[better], idx[better], w[better]
+    return best, face, bary
+
+
+def distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    t = np.clip(((points[:, None] - a[None]) * ab[None]).sum(2) / (ab * ab).sum(1)[None], 0, 1)
+    nearest = a[None] + t[..., None] * ab[None]
+    return np.sqrt(((points[:, None] - nearest) ** 2).sum(2)).min(axis=1)
+
+
+def test_planned_waypoints_lie_on_the_part_with_its_normals(part, rows):
+    points = np.concatenate([s.points for s in rows.segments])
+    normals = np.concatenate([s.normals for s in rows.segments])
+    # on the part the CAD model describes (the smooth top make_part.py meshed), with its
+    # normals
+    height, true_normals = top(points)
+    assert np.abs(points[:, 2] - height).max() < 0.05e-3
+    angle = np.degrees(np.arccos(np.clip((normals * true_normals).sum(1), -1, 1)))
+    assert angle.max() < 1.0
+    # and within 0.05 mm of the mesh's facets too (they lie up to their sag below it)
+    distance, _, _ = nearest_on_facets(part, points)
+    assert distance.max() < 0.05e-3
+
+
+def test_rows_are_spacing_apart_and_keep_off_the_hole(part, rows):
+    assert rows.rows == 12
+    assert np.allclose(np.diff(rows.row_offsets), 0.005)
+    points = np.concatenate([s.points for s in rows.segments])
+    # no waypoint over the hole; with a margin, the rows stop that far short of its edge
+    off_hole = np.linalg.norm(points[:, :2] - HOLE_CENTRE, axis=1) - HOLE_RADIUS
+    assert off_hole.min() > -6e-6  # the mesh's hole: a 192-gon inscribed in the circle
+    kept = mesh_raster(part, [0, 0, -1], [1, 0, 0], 0.005, 0.002, margin=0.0025)
+    kept_points = np.concatenate([s.points for s in kept.segments])
+    off_hole = np.linalg.norm(kept_points[:, :2] - HOLE_CENTRE, axis=1) - HOLE_RADIUS
+    assert off_hole.min() > 0.0025 - 0.1e-3
+    # neighbouring rows lie 5 mm apart along the part, within 5 %
+    offsets = np.asarray(rows.row_offsets)
+    row_of = np.argmin(np.abs(points[:, 1][:, None] - offsets[None]), axis=1)
+    for r in range(len(offsets) - 1):
+        here = points[row_of == r]
+        there = points[row_of == r + 1]
+        # away from the row's ends, the hole's edge and the plate's corners
+        inner = (np.abs(here[:, 0]) < 0.040) & (
+            np.linalg.norm(here[:, :2] - HOLE_CENTRE, axis=1) > HOLE_RADIUS + 0.008
+        )
+        order = np.argsort(there[:, 0])
+        gap = distance_to_polyline(here[inner], there[order])
+        assert gap.min() > 0.95 * 0.005
+        assert gap.max() < 1.05 * 0.005
+
+
+def test_the_rows_cover_the_worked_region(part, rows):
+    from cmffc.control.planning import _boundary_edges, _distance_to_segments, region_faces
+
+    region = region_faces(part, [0, 0, -1], 80.0)
+    rng = np.random.default_rng(3)
+    faces = np.flatnonzero(region)
+    pick = rng.choice(faces, 4000)
+    w = rng.dirichlet([1, 1, 1], 4000)
+    samples = np.einsum("pk,pkj->pj", w, part.vertices[part.faces[pick]])
+    samples, _, _ = part.project(samples)
+    # every point of the region within spacing/2 + 0.5 mm of the path
+    path = [s.points for s in rows.segments]
+    gap = np.min([distance_to_polyline(samples, line) for line in path], axis=0)
+    assert gap.max() <= 0.0025 + 0.5e-3
+    del _boundary_edges, _distance_to_segments
+
+
+def test_the_rows_are_a_snake_split_at_the_hole(rows):
+    starts = [s.points[0] for s in rows.segments]
+    assert len(rows.segments) == 4  # the hole splits rows into pairs of pieces
+    first = rows.segments[0].points
+    assert first[1, 0] > first[0, 0]  # the first row runs along +x
+    # within a segment the rows alternate: successive long runs go the other way
+    d = np.diff(first, axis=0)
+    runs = np.sign(d[np.abs(d[:, 0]) > 1e-3, 0])
+    assert np.count_nonzero(np.diff(runs)) >= 2
+    assert all(np.linalg.norm(a - b) > 1e-3 for a, b in itertools.pairwise(starts))
+
+
+def test_the_outline_runs_margin_inside_each_loop(part):
+    outline = mesh_boundary(part, [0, 0, -1], 0.002, margin=0.003)
+    assert len(outline.segments) == 2  # the plate's edge, then the hole's
+    outer, hole = outline.segments
+    assert np.allclose(outer.points[0], outer.points[-1])  # a closed pass
+    # the hole's pass keeps 3 mm from the hole's edge
+    off = np.linalg.norm(hole.points[:, :2] - HOLE_CENTRE, axis=1) - HOLE_RADIUS
+    assert off == pytest.approx(np.full_like(off, 0.003), abs=0.3e-3)
+    # the outer pass keeps 3 mm inside the plate's rectangle (±50 mm by ±30 mm)
+    inside = np.minimum(0.050 - np.abs(outer.points[:, 0]), 0.030 - np.abs(outer.points[:, 1]))
+    assert np.median(inside) == pytest.approx(0.003, abs=0.3e-3)
+
+
+def test_a_box_top_is_cut_into_even_rows(rng):
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.02))
+    top = MeshSurface(box.vertices, box.faces, [0, 0, 0.1], [0, 0, -1], 1e4, 0.0)
+    plan = mesh_raster(top, [0, 0, -1], [1, 0, 0], 0.01, 0.002)
+    assert plan.rows == 6
+    assert len(plan.segments) == 1  # no hole: one snake in contact
+    points = plan.segments[0].points
+    assert np.allclose(points[:, 2], 0.01)
+    assert set(np.round(np.unique(np.round(points[:, 1], 6)), 4)) >= {-0.025, 0.025}
+
+
+# -- CL data ------------------------------------------------------------------------------
+
+
+def write(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_apt_records_are_read_units_rapids_and_feeds_and_others_counted(tmp_path):
+    path = write(
+        tmp_path,
+        "job.cls",
+        "PARTNO/TEST\nUNITS/INCHES\nMULTAX/ON\nFEDRAT/60,IPM\nRAPID\n"
+        "GOTO/1,2,3,0,0,1\nGOTO/1.1,2,3,$\n0,0,1\nSPINDL/OFF\nRAPID\nGOTO/2,2,3,0,0,1\n"
+        "GOTO/2.1,2,3,0,0,1\n$$ a comment\nEND\nGOTO/9,9,9,0,0,1\n",
+    )
+    cl = read_cl(path)
+    assert len(cl.segments) == 2
+    np.testing.assert_allclose(cl.segments[0][0][1], np.array([1.1, 2, 3]) * 0.0254)
+    assert cl.speeds[0] == pytest.approx(60 * 0.0254 / 60)
+    assert cl.skipped == {"PARTNO": 1, "SPINDL": 1}
+    assert cl.lines[0] == (6, 7)
+
+
+def test_a_csv_cl_file_is_read_in_metres_with_segments(tmp_path):
+    path = write(
+        tmp_path,
+        "job.csv",
+        "segment,x,y,z,i,j,k\n0,0,0,0,0,0,1\n0,0.01,0,0,0,0,1\n1,0.02,0,0,0,0,1\n"
+        "1,0.03,0,0,0,0,1\n",
+    )
+    cl = read_cl(path)
+    assert len(cl.segments) == 2
+    np.testing.assert_allclose(cl.segments[1][0][-1], [0.03, 0, 0])
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("UNITS/MM\nGOTO/1,2\n", r"job\.cls:2: GOTO needs 3 or 6 numbers, got 2"),
+        ("MULTAX/ON\nGOTO/1,2,3\n", r"job\.cls:2: GOTO needs 6 numbers, got 3"),
+        ("GOTO/1,2,x\n", r"job\.cls:1: GOTO/1,2,x: the values must be numbers"),
+        ("GOTO/1,2,3,0,0,2\n", r"job\.cls:1: the tool vector .* has length 2"),
+        ("GOTO/1,2,3,0,0,0\n", r"job\.cls:1: the tool vector .* has length 0"),
+        ("GOTO/1,nan,3\n", r"job\.cls:1: GOTO/1,nan,3: a value is not a finite number"),
+        ("UNITS/FURLONGS\n", r"job\.cls:1: UNITS/FURLONGS: unknown units"),
+        ("FEDRAT/100,KNOTS\n", r"job\.cls:1: FEDRAT/100,KNOTS: the unit must be MMPM or IPM"),
+        ("GOTO/1,2,3\n", r"job\.cls: no cutting moves"),
+        ("12 not a record\n", r"job\.cls:1: '12 not a record' is not an APT record"),
+    ],
+)
+def test_a_bad_cl_record_is_refused_with_the_file_and_line(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message) as caught:
+        read_cl(write(tmp_path, "job.cls", text))
+    assert "\n" not in str(caught.value)
+
+
+def test_a_cl_point_off_the_part_is_refused_with_its_line(tmp_path, part):
+    top = part.first_hit([0.0, -0.02, 0.1], [0, 0, -1])[0] * 1000
+    text = (
+        f"UNITS/MM\nGOTO/{top[0]},{top[1]},{top[2]}\nGOTO/{top[0] + 1},{top[1]},{top[2]}\n"
+        f"GOTO/{top[0] + 2},{top[1]},{top[2] + 3}\n"
+    )
+    cl = read_cl(write(tmp_path, "job.cls", text))
+    with pytest.raises(ConfigError, match=r"job\.cls:4: the CL point .* is \d\.\d+ mm from it"):
+        cl_segments(cl, part, np.eye(3), np.zeros(3), str(tmp_path / "job.cls"))
+
+
+def test_the_shipped_cl_file_is_what_its_script_writes(tmp_path):
+    (tmp_path / "freeform-part.stl").write_bytes((EXAMPLE / "freeform-part.stl").read_bytes())
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLE / "make_cl.py")], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "freeform-part.cls").read_text() == (
+        EXAMPLE / "freeform-part.cls"
+    ).read_text()
+
+
+# -- the job ------------------------------------------------------------------------------
+
+
+def test_a_job_s_strokes_stop_at_corners_and_take_the_segment_s_speed():
+    square = np.array([[0, 0, 0], [0.02, 0, 0], [0.02, 0.02, 0], [0.0, 0.02, 0]])
+    up = np.tile([0.0, 0.0, 1.0], (4, 1))
+    job = SurfaceJob((SurfaceSegment(square, up, speed=0.01),), speed=0.05, ramp_time=0.2)
+    assert len(job.strokes(0)) == 3
+    assert job.duration(0) == pytest.approx(3 * (0.02 / 0.01 + 0.2))
+    # at each corner the tool is at rest
+    t = 0.02 / 0.01 + 0.2
+    point, _, _, speed, _, _ = job.at(0, t)
+    np.testing.assert_allclose(point, square[1], atol=1e-12)
+    assert speed == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_shipped_cad_job_works_every_segment_to_the_polishing_targets():
+    from cmffc.scenario import build, load
+
+    spec, folder = load(EXAMPLE / "polish-freeform-ur5.toml")
+    built = build(spec, folder)
+    result = built.run()
+    segments = built.job_summary(result)
+    assert len(segments) == len(built.supervisor.job.segments) == 6
+    bound = built.first_impact()
+    assert bound is not None
+    for s in segments:
+        assert s.path.force_rms_error <= 0.03 * 10.0
+        assert s.contact_losses == 0
+        assert s.contact_peak <= bound.bound
+        assert s.path.tool_angle_error_max_deg <= 2.0
+    assert result.summary().contact_losses == 0
+    # the segment column: -1 in the air, each segment's index while it is worked
+    assert set(np.unique(result.segment)) == {-1, 0, 1, 2, 3, 4, 5}
+    assert "segment" in result.columns()
+
+
+@pytest.mark.slow  # the slower tier: 36 s of simulated job
+def test_the_job_from_cl_data_follows_the_cl_path_within_half_a_millimetre():
+    from cmffc.scenario import build, load
+
+    spec, folder = load(EXAMPLE / "polish-freeform-cl-ur5.toml")
+    built = build(spec, folder)
+    result = built.run()
+    segments = built.supervisor.job.segments
+    for (k, begin, end), seg in zip(built.supervisor.windows, segments, strict=True):
+        inside = (result.t >= begin) & (result.t <= end)
+        # the tool point carried back along the normal onto the part (the press excepted)
+        feet, _, _ = built.plane.project(result.position[inside])
+        lateral = distance_to_polyline(feet, seg.points)
+        assert lateral.max() < 0.5e-3, k
+    assert len(built.job_summary(result)) == len(segments)
+
+
+@pytest.mark.slow  # the slower tier: 75 s of simulated job on the PUMA560
+def test_the_puma560_works_the_cad_part_on_its_side():
+    from cmffc.scenario import build, load
+
+    spec, folder = load(EXAMPLE / "polish-freeform-puma560.toml")
+    built = build(spec, folder)
+    result = built.run()
+    for s in built.job_summary(result):
+        assert s.path.force_rms_error <= 0.03 * 10.0
+        assert s.contact_losses == 0
+
+
+def test_a_waypoint_out_of_reach_is_refused_before_the_run_naming_it(tmp_path):
+    from cmffc.scenario import build, load
+
+    long = trimesh.creation.box(extents=(1.6, 0.1, 0.02))  # 1.6 m: past the UR5's reach
+    long.export(tmp_path / "long.stl")
+    text = (EXAMPLE / "polish-freeform-ur5.toml").read_text()
+    text = text.replace('file = "freeform-part.stl"', f'file = "{tmp_path / "long.stl"}"')
+    text = text.replace('units = "mm"', 'units = "m"')
+    text = text.replace(
+        "position = [0.4869, 0.10915, 0.4039]", "position = [0.4869, 0.10915, 0.4019]"
+    )
+    scenario = write(tmp_path, "far.toml", text)
+    spec, folder = load(scenario)
+    with pytest.raises(ConfigError, match=r"the arm does not reach waypoint \d+ of segment 0 at"):
+        build(spec, folder)
+    done = subprocess.run(
+        [sys.executable, "-m", "cmffc.cli", "plan", str(scenario), "--out", str(tmp_path / "p")],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "is out of reach; cmffc simulate refuses the job" in done.stdout
+    assert (tmp_path / "p" / "polish-freeform-ur5_path.csv").is_file()
