@@ -315,3 +315,32 @@ def test_a_bad_part_in_a_scenario_is_one_line_from_the_cli(tmp_path):
     assert done.returncode == 2
     assert "Traceback" not in done.stderr
     assert "nowhere.stl' does not exist" in done.stderr
+
+
+def test_mujoco_s_hfield_of_a_mesh_part_lies_where_the_part_does_not_mirrored():
+    # MuJoCo's hfield rows run from +y down; a part that is not symmetric across the
+    # grid (the plate's hole is off its middle) shows a mirrored grid at once
+    mujoco = pytest.importorskip("mujoco")
+    from cmffc.scenario import build, load
+    from cmffc.sim.mujoco import TOOL_RADIUS, MujocoModel
+
+    example = Path(__file__).parents[1] / "examples" / "mesh" / "polish-freeform-ur5.toml"
+    spec, folder = load(example)
+    built = build(spec, folder)
+    part = built.plane
+    model = MujocoModel(built.robot, part, timestep=1e-4)
+    m, d = model.model, model.data
+    mujoco.mj_forward(m, d)
+    part_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "part")
+    hit = np.zeros(1, np.int32)
+    down = -part.normal
+    for file_xy in ([30.0, 20.0], [-30.0, 20.0], [30.0, -20.0], [10.0, 25.0], [10.0, -1.0]):
+        on = part.first_hit(
+            np.array([0.4869 + file_xy[0] / 1e3, 0.10915 + file_xy[1] / 1e3, 0.5]), [0, 0, -1.0]
+        )[0]
+        start = on - 0.02 * down
+        distance = mujoco.mj_ray(m, d, start, down, None, 1, -1, hit)
+        assert hit[0] == part_geom
+        # the hfield is the part's inner offset by the tool's radius (1 mm), sampled at 1 mm
+        depth = part.penetration(start + distance * down)
+        assert depth == pytest.approx(TOOL_RADIUS, abs=0.1e-3), file_xy

@@ -339,6 +339,10 @@ def test_a_waypoint_out_of_reach_is_refused_before_the_run_naming_it(tmp_path):
     text = text.replace(
         "position = [0.4869, 0.10915, 0.4039]", "position = [0.4869, 0.10915, 0.4019]"
     )
+    # a few rows and waypoints: an unreached waypoint costs every Newton step
+    text = text.replace("spacing = 0.005 ", "spacing = 0.04 ").replace(
+        "point_spacing = 0.002 ", "point_spacing = 0.02 "
+    )
     scenario = write(tmp_path, "far.toml", text)
     spec, folder = load(scenario)
     with pytest.raises(ConfigError, match=r"the arm does not reach waypoint \d+ of segment 0 at"):
@@ -351,3 +355,30 @@ def test_a_waypoint_out_of_reach_is_refused_before_the_run_naming_it(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "is out of reach; cmffc simulate refuses the job" in done.stdout
     assert (tmp_path / "p" / "polish-freeform-ur5_path.csv").is_file()
+
+
+def test_a_bad_cl_file_is_one_line_from_cmffc_plan_and_simulate(tmp_path):
+    text = (EXAMPLE / "polish-freeform-cl-ur5.toml").read_text()
+    text = text.replace('file = "freeform-part.cls"', 'file = "bad.cls"').replace(
+        'file = "freeform-part.stl"', f'file = "{EXAMPLE / "freeform-part.stl"}"'
+    )
+    write(tmp_path, "bad.cls", "UNITS/MM\nMULTAX/ON\nGOTO/1,2,3,0,0\n")
+    scenario = write(tmp_path, "job.toml", text)
+    for command in ("plan", "simulate"):
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "cmffc.cli",
+                command,
+                str(scenario),
+                "--out",
+                str(tmp_path / command),
+            ],
+            capture_output=True,
+            text=True,
+        )
+        assert done.returncode == 2, done.stdout + done.stderr
+        assert "Traceback" not in done.stderr
+        assert "bad.cls:3: GOTO needs 6 numbers, got 5" in done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1

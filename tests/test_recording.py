@@ -83,3 +83,32 @@ def test_the_force_arrow_is_the_logged_force_along_the_normal_while_touching(sph
     vectors = [v[0] for v, d in zip(arrows["Arrows3D:vectors"], drawn, strict=True) if d]
     lengths = np.linalg.norm(np.array(vectors), axis=1)
     np.testing.assert_allclose(lengths, 0.01 * csv["contact_force"][touching], rtol=1e-5)
+
+
+def test_a_mesh_job_s_recording_shows_the_part_s_mesh_and_the_planned_path(tmp_path):
+    from pathlib import Path
+
+    pytest.importorskip("trimesh")
+    from cmffc.analysis.recording import record
+    from cmffc.scenario import build, load
+
+    example = Path(__file__).parents[1] / "examples" / "mesh" / "polish-freeform-cl-ur5.toml"
+    spec, folder = load(example)
+    built = build(spec.replace({"simulation.duration": 3.0}), folder)
+    result = built.run()
+    segments = [s.points for s in built.supervisor.job.segments]
+    rrd = record(result, built.robot, built.plane, tmp_path / "job.rrd", planned=segments)
+    mesh = {}
+    strips = None
+    for chunk in RrdReader(rrd).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/world/object" and chunk.is_static:
+            for name in batch.schema.names:
+                mesh[name] = batch.column(name).to_pylist()
+        if chunk.entity_path == "/world/path/planned" and chunk.is_static:
+            strips = batch.column("LineStrips3D:strips").to_pylist()[0]
+    vertices = np.array(mesh["Mesh3D:vertex_positions"][0])
+    np.testing.assert_allclose(vertices, built.plane.vertices, rtol=1e-6, atol=1e-9)
+    assert len(mesh["Mesh3D:triangle_indices"][0]) == len(built.plane.faces)
+    assert strips is not None and len(strips) == len(segments)
+    np.testing.assert_allclose(np.array(strips[1]), segments[1], rtol=1e-6, atol=1e-9)

@@ -773,3 +773,30 @@ def test_record_static_holds_the_robot_and_writes_the_log(tmp_path):
     rows = np.genfromtxt(log, delimiter=",", names=True)
     assert rows.size == data.size - 1  # every cycle but the first is a standstill
     assert np.ptp(data["actual_x"]) < 1e-9  # held: the emulated robot never moved
+
+
+@pytest.mark.slow  # the slower tier: a mesh part's planned job over RSI, 8 s in lock-step
+def test_a_planned_job_on_a_mesh_part_runs_over_rsi(tmp_path):
+    pytest.importorskip("trimesh")
+    example = Path(__file__).parents[1] / "examples" / "mesh" / "polish-freeform-cl-ur5.toml"
+    text = example.read_text().replace("duration = 36.0", "duration = 8.0")
+    text = text.replace('"freeform-part.stl"', f'"{example.parent / "freeform-part.stl"}"')
+    text = text.replace('"freeform-part.cls"', f'"{example.parent / "freeform-part.cls"}"')
+    scenario = tmp_path / "job.toml"
+    scenario.write_text(text)
+    emulator, code, out, data = run_pair(
+        tmp_path,
+        str(scenario),
+        CONFIG_PATH,
+        4,
+        "absolute",
+        8.0,
+        extra=("--max-correction-mm", "250", "--max-correction-deg", "45"),
+    )
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    t, force = data["t"], data["contact_force"]
+    # the air move to the first row, the approach along its normal, then its strokes
+    assert force[t < 2.0].max() == 0.0
+    stroke = (t >= 3.5) & (t <= 7.5)
+    assert np.sqrt(np.mean((force[stroke] - 10.0) ** 2)) <= 0.03 * 10.0

@@ -24,6 +24,7 @@ column at the CSV's times. rerun-sdk is imported only here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,7 @@ import pinocchio as pin
 from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
 from cmffc.sim.results import SimulationResult
+from cmffc.world.mesh import MeshSurface
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
 __all__ = ["MODES", "Trace", "link_meshes", "record", "record_trace", "require_rerun"]
@@ -160,21 +162,26 @@ def record(
     *,
     force_scale: float = 0.01,
     name: str | None = None,
+    planned: Sequence[np.ndarray] = (),
 ) -> Path:
     """Write ``result`` as a rerun recording to ``path`` (a ``.rrd`` file); returns it.
 
     Args:
         result: the run's log.
         robot: the arm it ran (its kinematics draw the links; the result holds q).
-        surface: the workpiece.
+        surface: the workpiece (a mesh part is drawn as its mesh).
         path: the file to write.
         force_scale: the force arrow's length per newton [m/N].
         name: the recording's application id (default: the result's name).
+        planned: a planned job's segments, each its waypoints [m] (n_k, 3), drawn as
+            ``world/path/planned``.
 
     Raises:
         ConfigError: rerun-sdk is not installed, or the file cannot be written.
     """
-    return record_trace(Trace.of(result), robot, surface, path, force_scale=force_scale, name=name)
+    return record_trace(
+        Trace.of(result), robot, surface, path, force_scale=force_scale, name=name, planned=planned
+    )
 
 
 def record_trace(
@@ -185,6 +192,7 @@ def record_trace(
     *,
     force_scale: float = 0.01,
     name: str | None = None,
+    planned: Sequence[np.ndarray] = (),
 ) -> Path:
     """Write ``trace`` as a rerun recording to ``path``; as `record()`."""
     rr = require_rerun()
@@ -240,6 +248,10 @@ def record_trace(
         desired = trace.desired_position[np.all(np.isfinite(trace.desired_position), axis=1)]
         if desired.size:
             rec.log("world/path/desired", rr.LineStrips3D([desired]), static=True)
+    if len(planned):
+        rec.log(
+            "world/path/planned", rr.LineStrips3D([np.asarray(p) for p in planned]), static=True
+        )
     _workpiece(rec, rr, surface)
     _series(rec, rr, times, trace)
     rec.flush()
@@ -327,6 +339,16 @@ def _workpiece(rec: Any, rr: Any, surface: Surface) -> None:
             "world/object",
             rr.Ellipsoids3D(
                 centers=[surface.center], half_sizes=[[surface.radius] * 3], colors=[colour]
+            ),
+            static=True,
+        )
+    elif isinstance(surface, MeshSurface):
+        rec.log(
+            "world/object",
+            rr.Mesh3D(
+                vertex_positions=surface.vertices,
+                triangle_indices=surface.faces,
+                albedo_factor=colour,
             ),
             static=True,
         )

@@ -228,7 +228,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.rerun:
         from cmffc.analysis.recording import record
 
-        print(f"wrote {record(result, built.robot, built.plane, args.rerun, name=name)}")
+        from cmffc.control.supervisor import JobSupervisor
+
+        sup = built.supervisor
+        planned = [s.points for s in sup.job.segments] if isinstance(sup, JobSupervisor) else []
+        written = record(result, built.robot, built.plane, args.rerun, name=name, planned=planned)
+        print(f"wrote {written}")
     summary = summarise(result)
     for key, value in summary.as_dict().items():
         print(f"{key:20s} {value}")

@@ -418,7 +418,9 @@ def _heightfield(surface: HeightField, timestep: float, radius: float) -> _Part:
     h = surface._spline(u, v)  # (cols, rows)
     low, high = float(h.min()), float(h.max())
     span = max(high - low, 1e-9)
-    elevation = ((h - low) / span).T  # rows (v) by columns (u), in [0, 1]
+    # rows (v) by columns (u), in [0, 1]; MuJoCo's first row lies at +y (measured with
+    # mj_ray on a ramp): the rows go from the largest v down
+    elevation = ((h - low) / span).T[::-1]
     centre_u, centre_v = 0.5 * (gu[0] + gu[-1]), 0.5 * (gv[0] + gv[-1])
     frame = np.column_stack((surface.u_axis, surface.v_axis, surface.w_axis))
     # the geom's frame: at the grid's centre, its z the field's w, its floor at the lowest
@@ -477,7 +479,7 @@ def _mesh(surface: MeshSurface, timestep: float, radius: float) -> _Part:
     low, high = float(np.nanmin(height)), float(np.nanmax(height))
     height = np.where(np.isfinite(height), height, low)
     span = max(high - low, 1e-9)
-    elevation = (height - low) / span  # rows (v) by columns (u), in [0, 1]
+    elevation = ((height - low) / span)[::-1]  # rows from the largest v down, as MuJoCo's
     centre = surface.point + frame @ np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), low])
     asset = (
         f'<hfield name="part" nrow="{rows}" ncol="{cols}" '
