@@ -227,7 +227,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             save_figure(figure, tmp / f"{name}-path.png")
     if args.rerun:
         from cmffc.analysis.recording import record
-
         from cmffc.control.supervisor import JobSupervisor
 
         sup = built.supervisor
