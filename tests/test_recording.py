@@ -110,5 +110,6 @@ def test_a_mesh_job_s_recording_shows_the_part_s_mesh_and_the_planned_path(tmp_p
     vertices = np.array(mesh["Mesh3D:vertex_positions"][0])
     np.testing.assert_allclose(vertices, built.plane.vertices, rtol=1e-6, atol=1e-9)
     assert len(mesh["Mesh3D:triangle_indices"][0]) == len(built.plane.faces)
-    assert strips is not None and len(strips) == len(segments)
+    assert strips is not None
+    assert len(strips) == len(segments)
     np.testing.assert_allclose(np.array(strips[1]), segments[1], rtol=1e-6, atol=1e-9)
