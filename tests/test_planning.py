@@ -382,3 +382,18 @@ def test_a_bad_cl_file_is_one_line_from_cmffc_plan_and_simulate(tmp_path):
         assert "Traceback" not in done.stderr
         assert "bad.cls:3: GOTO needs 6 numbers, got 5" in done.stderr
         assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_job_s_lead_angle_leans_in_over_each_stroke_s_ramp_and_back_out():
+    line = np.array([[0, 0, 0], [0.05, 0, 0.0]])
+    up = np.tile([0.0, 0.0, 1.0], (2, 1))
+    tilt = np.radians(10.0)
+    job = SurfaceJob((SurfaceSegment(line, up),), speed=0.05, ramp_time=0.2, tilt=tilt)
+    total = job.duration(0)
+    leans = [job.at(0, t)[5] for t in (0.0, 0.1, 0.2, 0.5 * total, total - 0.1, total)]
+    assert leans[0] == pytest.approx(0.0, abs=1e-12)
+    assert leans[-1] == pytest.approx(0.0, abs=1e-12)
+    assert leans[3] == pytest.approx(tilt)
+    assert 0.0 < leans[1] < tilt
+    assert leans[2] == pytest.approx(tilt)
+    assert leans[4] == pytest.approx(leans[1])
