@@ -176,26 +176,7 @@ def summarise_path(
             "summarise_path: the stroke never started (the force mode did not "
             "settle before the run ended; lengthen simulation.duration)"
         )
-    fd = result.desired_force
-    force = result.contact_force[inside]
-    error = force - fd
-    positions = result.position[inside]
-    normals = np.array([surface.surface_normal(p) for p in positions])  # local normals
-    offset = positions - result.desired_position[inside]
-    tangential = offset - normals * np.sum(offset * normals, axis=1)[:, None]
-    axes = np.array([robot.pose(q)[:3, 2] for q in result.q[inside]])
-    angles = np.degrees(np.arccos(np.clip(np.sum(axes * -normals, axis=1), -1.0, 1.0)))
-    angles = np.abs(angles - abs(tilt_deg))
-    touching = force > 0.0
-    losses = int(np.sum(touching[:-1] & ~touching[1:]))
-    return PathSummary(
-        float(np.sqrt(np.mean(error**2))),
-        float(np.max(np.abs(error))),
-        losses,
-        float(np.sqrt(np.mean(np.sum(tangential**2, axis=1)))),
-        float(np.max(angles)),
-        int(np.sum(inside)),
-    )
+    return _window_summary(result, inside, surface, robot, tilt_deg)
 
 
 @dataclass(frozen=True)
@@ -232,6 +213,7 @@ def _window_summary(
     robot: Robot,
     tilt_deg: float,
 ) -> PathSummary:
+    """The `PathSummary` of the samples ``inside`` (a stroke, or a segment's strokes)."""
     fd = result.desired_force
     force = result.contact_force[inside]
     error = force - fd
