@@ -415,20 +415,39 @@ def _heightfield(surface: HeightField, timestep: float, radius: float) -> _Part:
     cols = max(4, round((gu[-1] - gu[0]) / HFIELD_SPACING) + 1)  # MuJoCo's x: along u
     rows = max(4, round((gv[-1] - gv[0]) / HFIELD_SPACING) + 1)  # y: along v
     u, v = np.linspace(gu[0], gu[-1], cols), np.linspace(gv[0], gv[-1], rows)
-    h = surface._spline(u, v)  # (cols, rows)
-    low, high = float(h.min()), float(h.max())
-    span = max(high - low, 1e-9)
-    # rows (v) by columns (u), in [0, 1]; MuJoCo's first row lies at +y (measured with
-    # mj_ray on a ramp): the rows go from the largest v down
-    elevation = ((h - low) / span).T[::-1]
+    h = surface._spline(u, v).T  # (rows, cols): v by u
     centre_u, centre_v = 0.5 * (gu[0] + gu[-1]), 0.5 * (gv[0] + gv[-1])
     frame = np.column_stack((surface.u_axis, surface.v_axis, surface.w_axis))
     # the geom's frame: at the grid's centre, its z the field's w, its floor at the lowest
     # height, lowered by the tool sphere's radius (exact where the surface is flat)
-    centre = surface.origin + frame @ np.array([centre_u, centre_v, low - radius])
+    origin = surface.origin + frame @ np.array([centre_u, centre_v, -radius])
+    return _hfield_part(surface, timestep, h, u, v, frame, origin)
+
+
+def _hfield_part(
+    surface: Surface,
+    timestep: float,
+    height: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    frame: np.ndarray,
+    origin: np.ndarray,
+) -> _Part:
+    """An hfield part: heights [m] (rows along v, columns along u) over a uniform grid.
+
+    ``frame``'s columns are the grid's u, v and the heights' axis (base frame); ``origin``
+    is the point of the grid's centre at height 0 [m].
+    """
+    low, high = float(height.min()), float(height.max())
+    span = max(high - low, 1e-9)
+    # in [0, 1]; MuJoCo's first row lies at +y (measured with mj_ray on a ramp): the rows
+    # go from the largest v down
+    elevation = ((height - low) / span)[::-1]
+    centre = origin + low * frame[:, 2]  # the geom's floor at the lowest height
+    rows, cols = height.shape
     asset = (
         f'<hfield name="part" nrow="{rows}" ncol="{cols}" '
-        f'size="{_f(0.5 * (gu[-1] - gu[0]))} {_f(0.5 * (gv[-1] - gv[0]))} {_f(span)} 0.01" '
+        f'size="{_f(0.5 * (u[-1] - u[0]))} {_f(0.5 * (v[-1] - v[0]))} {_f(span)} 0.01" '
         f'elevation="{_v(elevation)}"/>'
     )
     geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
@@ -476,18 +495,9 @@ def _mesh(surface: MeshSurface, timestep: float, radius: float) -> _Part:
                 guess = found + 0.002
     if not np.any(np.isfinite(height)):  # pragma: no cover - the approach's hit is on it
         raise ConfigError(f"{surface.name}: no part under the approach to resample for MuJoCo")
-    low, high = float(np.nanmin(height)), float(np.nanmax(height))
-    height = np.where(np.isfinite(height), height, low)
-    span = max(high - low, 1e-9)
-    elevation = ((height - low) / span)[::-1]  # rows from the largest v down, as MuJoCo's
-    centre = surface.point + frame @ np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), low])
-    asset = (
-        f'<hfield name="part" nrow="{rows}" ncol="{cols}" '
-        f'size="{_f(0.5 * (u[-1] - u[0]))} {_f(0.5 * (v[-1] - v[0]))} {_f(span)} 0.01" '
-        f'elevation="{_v(elevation)}"/>'
-    )
-    geom = f'type="hfield" hfield="part" quat="{_quat(frame)}"'
-    return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
+    height = np.where(np.isfinite(height), height, float(np.nanmin(height)))
+    origin = surface.point + frame @ np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.0])
+    return _hfield_part(surface, timestep, height, u, v, frame, origin)
 
 
 def _offset_height(
