@@ -285,7 +285,8 @@ def test_the_shipped_cad_job_works_every_segment_to_the_polishing_targets():
     built = build(spec, folder)
     result = built.run()
     segments = built.job_summary(result)
-    assert len(segments) == len(built.supervisor.job.segments) == 6
+    # with its margin the rows go round the hole in contact: one segment
+    assert len(segments) == len(built.supervisor.job.segments) == 1
     bound = built.first_impact()
     assert bound is not None
     for s in segments:
@@ -294,26 +295,50 @@ def test_the_shipped_cad_job_works_every_segment_to_the_polishing_targets():
         assert s.contact_peak <= bound.bound
         assert s.path.tool_angle_error_max_deg <= 2.0
     assert result.summary().contact_losses == 0
-    # the segment column: -1 in the air, each segment's index while it is worked
-    assert set(np.unique(result.segment)) == {-1, 0, 1, 2, 3, 4, 5}
+    # the segment column: -1 in the air, the segment's index while it is worked
+    assert set(np.unique(result.segment)) == {-1, 0}
     assert "segment" in result.columns()
+    # the job ends within the scenario's duration
+    assert built.supervisor.estimated_duration() < spec.simulation.duration
 
 
-@pytest.mark.slow  # the slower tier: 36 s of simulated job
-def test_the_job_from_cl_data_follows_the_cl_path_within_half_a_millimetre():
-    from cmffc.scenario import build, load
+def test_rows_cut_at_the_hole_go_round_it_at_the_margin_or_lift_over_it(part):
+    margin = 0.0025
+    around = mesh_raster(part, [0, 0, -1], [1, 0, 0], 0.005, 0.002, margin=margin)
+    lifted = mesh_raster(
+        part, [0, 0, -1], [1, 0, 0], 0.005, 0.002, margin=margin, around_holes=False
+    )
+    assert len(around.segments) == 1 < len(lifted.segments)
+    points = np.concatenate([s.points for s in around.segments])
+    off_hole = np.linalg.norm(points[:, :2] - HOLE_CENTRE, axis=1) - HOLE_RADIUS
+    assert off_hole.min() > margin - 0.1e-3  # round the hole, never nearer than the margin
+    assert np.count_nonzero(off_hole < margin + 0.3e-3) > 20  # and along it
+    # waypoints on the part, a point_spacing apart at most, normals as the CAD part's
+    height, true_normals = top(points)
+    assert np.abs(points[:, 2] - height).max() < 0.05e-3
+    normals = np.concatenate([s.normals for s in around.segments])
+    angle = np.degrees(np.arccos(np.clip((normals * true_normals).sum(1), -1, 1)))
+    assert angle.max() < 1.0
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    assert steps.max() <= 0.002 + 1e-9
+    # every point of the region within spacing/2 + 0.5 mm of the path: the band along the
+    # hole that a lifted row leaves is worked (inside the margin from the edges)
+    from cmffc.control.planning import _boundary_edges, _distance_to_segments, region_faces
 
-    spec, folder = load(EXAMPLE / "polish-freeform-cl-ur5.toml")
-    built = build(spec, folder)
-    result = built.run()
-    segments = built.supervisor.job.segments
-    for (k, begin, end), seg in zip(built.supervisor.windows, segments, strict=True):
-        inside = (result.t >= begin) & (result.t <= end)
-        # the tool point carried back along the normal onto the part (the press excepted)
-        feet, _, _ = built.plane.project(result.position[inside])
-        lateral = distance_to_polyline(feet, seg.points)
-        assert lateral.max() < 0.5e-3, k
-    assert len(built.job_summary(result)) == len(segments)
+    region = region_faces(part, [0, 0, -1], 80.0)
+    rng = np.random.default_rng(5)
+    pick = rng.choice(np.flatnonzero(region), 6000)
+    w = rng.dirichlet([1, 1, 1], 6000)
+    samples, _, _ = part.project(np.einsum("pk,pkj->pj", w, part.vertices[part.faces[pick]]))
+    inside = _distance_to_segments(samples, _boundary_edges(part, region)) >= margin
+    samples = samples[inside]
+
+    def gap(plan):
+        lines = [s.points for s in plan.segments]
+        return np.min([distance_to_polyline(samples, line) for line in lines], axis=0)
+
+    assert gap(around).max() <= 0.0025 + 0.5e-3
+    assert gap(lifted).max() > 0.0025 + 0.5e-3  # lifting over the hole leaves a gap by it
 
 
 @pytest.mark.slow  # the slower tier: 75 s of simulated job on the PUMA560

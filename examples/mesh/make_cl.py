@@ -1,8 +1,8 @@
 """Write freeform-part.cls: APT CL data for the free-form part, as a CAM post writes it.
 
 The tool path is cmffc's own row plan on the part (rows 10 mm apart along the part's x,
-waypoints every 2 mm, 2.5 mm kept from the edges and the hole), in the part's frame and
-in millimetres: ``UNITS/MM``, ``MULTAX/ON``, ``FEDRAT/2400,MMPM`` (40 mm/s), a ``RAPID``
+waypoints every 2 mm, 2.5 mm kept from the edges and the hole, lifting over the hole as a
+CAM that retracts there does), in the part's frame and in millimetres: ``UNITS/MM``, ``MULTAX/ON``, ``FEDRAT/2400,MMPM`` (40 mm/s), a ``RAPID``
 before each segment's first point, ``GOTO/x,y,z,i,j,k`` with the tool vector along the
 part's outward normal, and the records a CAM post adds around them (``PARTNO``,
 ``CUTTER``, ``SPINDL``, ``COOLNT``), which cmffc skips and counts. Run it from this
@@ -22,7 +22,9 @@ from cmffc.world.mesh import MeshSurface, load_mesh
 def main() -> None:
     part = load_mesh("freeform-part.stl", "mm")
     surface = MeshSurface(part.vertices, part.faces, [0.0, 0.0, 0.1], [0.0, 0.0, -1.0], 1e4, 0.0)
-    plan = mesh_raster(surface, [0, 0, -1], [1, 0, 0], 0.010, 0.002, margin=0.0025)
+    plan = mesh_raster(
+        surface, [0, 0, -1], [1, 0, 0], 0.010, 0.002, margin=0.0025, around_holes=False
+    )
     lines = [
         "PARTNO/FREEFORM PLATE, CMFFC EXAMPLE",
         "UNITS/MM",

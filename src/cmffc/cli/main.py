@@ -312,7 +312,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             surface.faces,
             [s.points for s in segments],
             study.reached,
-            title=f"{name}: {len(segments)} segments, reach {100 * study.share:.1f} %",
+            title=(
+                f"{name}: {len(segments)} segment{'' if len(segments) == 1 else 's'}, "
+                f"reach {100 * study.share:.1f} %"
+            ),
         )
         save_figure(figure, tmp / f"{name}_plan.png")
     rows = planned.plan.rows

@@ -6,8 +6,12 @@ cut is a row, split where it crosses a hole or leaves the region (and kept ``mar
 inside the region's edge); rows are resampled every ``point_spacing`` along their
 length, moved onto the smooth surface (`cmffc.world.mesh.MeshSurface.foot`), and ordered
 as a snake, every other row reversed. Neighbouring rows are joined in contact where the
-step across stays on the region; elsewhere (a hole, a gap) the job lifts off and comes
-down again: each run in contact is a segment (`cmffc.control.paths.SurfaceSegment`).
+step across stays on the region. With a ``margin``, a row cut at a hole goes on around
+it, ``margin`` from its edge, the shorter way (at most π/2 times the straight step, a
+half circle over the cut): the band along the hole is worked rather than skipped.
+Elsewhere (a gap, a hole without a margin, where a point tool would fall in) the job
+lifts off and comes down again: each run in contact is a segment
+(`cmffc.control.paths.SurfaceSegment`).
 
 **The outline** (`mesh_boundary`): one pass along each loop of the region's edge (the
 outer edge first, then the holes), ``margin`` inside it.
@@ -282,6 +286,7 @@ def mesh_raster(
     *,
     margin: float = 0.0,
     region_angle: float = 80.0,
+    around_holes: bool = True,
 ) -> Plan:
     """Rows on the part: parallel cuts ``spacing`` apart, as a snake (see the module doc).
 
@@ -293,6 +298,8 @@ def mesh_raster(
         point_spacing: the distance between waypoints along a row [m], > 0.
         margin: how far inside the region's edge the rows end [m], ≥ 0.
         region_angle: the region's faces face the approach within this [deg].
+        around_holes: with a margin, a row cut at a hole goes on round it in contact;
+            False lifts over it.
 
     Raises:
         ConfigError: a spacing that is not > 0, a stroke direction along the approach, or
@@ -353,7 +360,9 @@ def mesh_raster(
         for p, n in pieces if forward else reversed(pieces):
             ordered.append((p, n) if forward else (p[::-1], n[::-1]))
         forward = not forward
-    segments = _joined(surface, region, edges, ordered, spacing, point_spacing, margin)
+    segments = _joined(
+        surface, region, edges, ordered, spacing, point_spacing, margin, around_holes
+    )
     return Plan(tuple(segments), count, tuple(offsets), v)
 
 
@@ -365,8 +374,18 @@ def _joined(
     spacing: float,
     point_spacing: float,
     margin: float,
+    around_holes: bool,
 ) -> list[SurfaceSegment]:
-    """The pieces joined in contact where the step between them stays on the region."""
+    """The pieces joined in contact where the step between them stays on the region.
+
+    A straight step is tried first (the snake's turn between rows). Where it leaves the
+    region (a row cut at a hole), ``margin`` > 0 and ``around_holes``, the step follows the region's edge
+    ``margin`` inside it, the shorter way round (`_detour`): the tool stays down and works
+    the band along the hole that a lifted row would leave.
+    """
+    # finely sampled, so that a row's end finds its place on the contour
+    detours = around_holes and margin > 0.0
+    contours = _contours(surface, region, 0.25 * point_spacing, margin) if detours else []
     out: list[tuple[list[np.ndarray], list[np.ndarray]]] = []
     for p, n in pieces:
         if out:
@@ -380,8 +399,83 @@ def _joined(
                     out[-1][0].extend([lp[1:-1], p])
                     out[-1][1].extend([ln[1:-1], n])
                     continue
+            detour = _detour(contours, end, p[0], point_spacing, margin)
+            if detour is not None and len(detour):
+                dp, dn, _ = _onto_region(surface, region, detour)
+                out[-1][0].extend([dp, p])
+                out[-1][1].extend([dn, n])
+                continue
         out.append(([p], [n]))
     return [SurfaceSegment(np.concatenate(ps), np.concatenate(ns)) for ps, ns in out]
+
+
+def _contours(
+    surface: MeshSurface, region: np.ndarray, point_spacing: float, margin: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each loop of the region's edge moved ``margin`` [m] inside it, on the surface.
+
+    Closed polylines (first point repeated last) with points about ``point_spacing`` [m]
+    apart along the edge, outer loop first, with the normals.
+    """
+    out = []
+    for loop, owners in _loops(*_boundary(surface, region)):
+        arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))))
+        count = max(4, math.ceil(arc[-1] / point_spacing) + 1)
+        points, faces = _at(loop, owners, arc, np.linspace(0.0, arc[-1], count))
+        points, normals = surface.on_faces(points, faces)  # on the region's side of the edge
+        tangent = np.gradient(points, axis=0)
+        inward = np.cross(normals, tangent)  # the faces lie left of their edges' winding
+        inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-12)
+        if margin == 0.0:
+            moved, n = points, normals
+        else:
+            moved, n, _ = _onto(surface, points + margin * inward)
+        if np.linalg.norm(moved[0] - moved[-1]) > 1e-9:
+            moved, n = np.vstack([moved, moved[:1]]), np.vstack([n, n[:1]])
+        out.append((moved, n))
+    return out
+
+
+def _detour(
+    contours: list[tuple[np.ndarray, np.ndarray]],
+    start: np.ndarray,
+    end: np.ndarray,
+    point_spacing: float,
+    margin: float,
+) -> np.ndarray | None:
+    """The way from ``start`` to ``end`` along one margin contour, the shorter way round.
+
+    Both points must lie on the same contour (within half a ``point_spacing`` or a third
+    of the margin, whichever is larger: a row ends where the fine cut first reaches the
+    margin); returns points every ``point_spacing`` [m] along it, the ends excluded (they
+    are the pieces' own), not yet on the surface; or None.
+    """
+    reach = max(0.5 * point_spacing, margin / 3.0)
+    for points, _ in contours:
+        ring = points[:-1]  # closed: the last is the first
+        count = len(ring)
+        if count < 3:
+            continue
+        i = int(np.argmin(np.linalg.norm(ring - start, axis=1)))
+        j = int(np.argmin(np.linalg.norm(ring - end, axis=1)))
+        if (
+            np.linalg.norm(ring[i] - start) > reach
+            or np.linalg.norm(ring[j] - end) > reach
+            or i == j
+        ):
+            continue
+        forward = [(i + k) % count for k in range((j - i) % count + 1)]
+        backward = [(i - k) % count for k in range((i - j) % count + 1)]
+        idx = np.array(min(forward, backward, key=len))
+        way = np.vstack([start, ring[idx], end])
+        arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))))
+        if arc[-1] > 0.5 * math.pi * float(np.linalg.norm(end - start)) + 2.0 * point_spacing:
+            return None  # round a long way: lift over instead
+        steps = max(2, math.ceil(arc[-1] / point_spacing) + 1)
+        s = np.linspace(0.0, arc[-1], steps)[1:-1]
+        pts = np.stack([np.interp(s, arc, way[:, k]) for k in range(3)], axis=1)
+        return pts
+    return None
 
 
 def _loops(edges: np.ndarray, owners: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -429,25 +523,10 @@ def mesh_boundary(
     if not (math.isfinite(margin) and margin >= 0):
         raise ConfigError(f"path.margin = {margin!r} m; it must be finite and >= 0")
     region = region_faces(surface, direction, region_angle)
-    loops = _loops(*_boundary(surface, region))
-    if not loops:
+    contours = _contours(surface, region, point_spacing, margin)
+    if not contours:
         raise ConfigError(f"the region of {surface.name} has no edge to follow")
-    segments = []
-    for loop, owners in loops:
-        arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))))
-        count = max(4, math.ceil(arc[-1] / point_spacing) + 1)
-        points, faces = _at(loop, owners, arc, np.linspace(0.0, arc[-1], count))
-        points, normals = surface.on_faces(points, faces)  # on the region's side of the edge
-        tangent = np.gradient(points, axis=0)
-        inward = np.cross(normals, tangent)  # the faces lie left of their edges' winding
-        inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-12)
-        if margin == 0.0:
-            moved, n = points, normals
-        else:
-            moved, n, _ = _onto(surface, points + margin * inward)
-        if np.linalg.norm(moved[0] - moved[-1]) > 1e-9:
-            moved, n = np.vstack([moved, moved[:1]]), np.vstack([n, n[:1]])
-        segments.append(SurfaceSegment(moved, n))
+    segments = [SurfaceSegment(points, normals) for points, normals in contours]
     return Plan(tuple(segments))
 
 

@@ -255,6 +255,7 @@ def _plan(
             p.point_spacing,
             margin=p.margin,
             region_angle=p.region_angle,
+            around_holes=p.around_holes,
         )
     if isinstance(p, MeshBoundarySpec):
         return mesh_boundary(

@@ -257,6 +257,11 @@ class MeshRasterSpec(_PlannedPath):
     spacing: Positive = key("the distance between the rows, across direction", "m")
     point_spacing: Positive = key("the distance between waypoints along a row", "m", default=0.002)
     margin: NonNegative = key("how far inside the region's edge the rows end", "m", default=0.0)
+    around_holes: bool = key(
+        "with a margin, a row cut at a hole goes on round it, margin from its edge, in "
+        "contact (the shorter way); false lifts over the hole",
+        default=True,
+    )
     region_angle: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = key(
         "the worked region: the faces whose normals lie within this angle of the direction "
         "facing the approach (-object.direction)",
