@@ -2,8 +2,9 @@
 
 The tool path is cmffc's own row plan on the part (rows 10 mm apart along the part's x,
 waypoints every 2 mm, 2.5 mm kept from the edges and the hole, lifting over the hole as a
-CAM that retracts there does), in the part's frame and in millimetres: ``UNITS/MM``, ``MULTAX/ON``, ``FEDRAT/2400,MMPM`` (40 mm/s), a ``RAPID``
-before each segment's first point, ``GOTO/x,y,z,i,j,k`` with the tool vector along the
+CAM that retracts there does), in the part's frame and in millimetres: ``UNITS/MM``,
+``MULTAX/ON``, ``FEDRAT/2400,MMPM`` (40 mm/s), a ``RAPID`` before each segment's first
+point, ``GOTO/x,y,z,i,j,k`` with the tool vector along the
 part's outward normal, and the records a CAM post adds around them (``PARTNO``,
 ``CUTTER``, ``SPINDL``, ``COOLNT``), which cmffc skips and counts. Run it from this
 folder, after make_part.py:

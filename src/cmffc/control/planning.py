@@ -379,9 +379,9 @@ def _joined(
     """The pieces joined in contact where the step between them stays on the region.
 
     A straight step is tried first (the snake's turn between rows). Where it leaves the
-    region (a row cut at a hole), ``margin`` > 0 and ``around_holes``, the step follows the region's edge
-    ``margin`` inside it, the shorter way round (`_detour`): the tool stays down and works
-    the band along the hole that a lifted row would leave.
+    region (a row cut at a hole), with ``margin`` > 0 and ``around_holes``, the step
+    follows the region's edge ``margin`` inside it, the shorter way round (`_detour`): the
+    tool stays down and works the band along the hole that a lifted row would leave.
     """
     # finely sampled, so that a row's end finds its place on the contour
     detours = around_holes and margin > 0.0
