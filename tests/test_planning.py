@@ -300,6 +300,53 @@ def test_the_shipped_cad_job_works_every_segment_to_the_polishing_targets():
     assert "segment" in result.columns()
     # the job ends within the scenario's duration
     assert built.supervisor.estimated_duration() < spec.simulation.duration
+    # what it removes (its [process]), per vertex of the part: Preston's volume, and the
+    # map's evenness over the region
+    from cmffc.scenario.removal import process_of, removal_of
+
+    columns = result.columns()
+    removed = removal_of(spec, built.plane, columns)
+    assert removed is not None
+    process = process_of(spec)
+    assert len(removed.depth) >= len(built.plane.vertices)  # split at the sharp edges
+    volume = removed.summary().removed_volume
+    t = columns["t"]
+    position = np.stack([columns[f"actual_{a}"] for a in "xyz"], axis=1)
+    velocity = np.gradient(position, t, axis=0)
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
+    # Preston's volume k_p F v̄_rel Δt of each sample, v̄_rel the mean relative speed over
+    # the part of the pad that lies on the part: on 60 samples, by a polar quadrature of
+    # the pad whose points are kept where they land on the part's top
+    contact = np.flatnonzero(columns["contact_force"] > process.contact_threshold)
+    picked = np.random.default_rng(7).choice(len(contact), 60, replace=False)
+    a = process.pad_radius
+    r = (np.arange(24) + 0.5) / 24 * a
+    theta = 2 * np.pi * (np.arange(48) + 0.5) / 48
+    rr, tt = (g.ravel() for g in np.meshgrid(r, theta, indexing="ij"))
+    expected = 0.0
+    for m in picked:
+        k = contact[m]
+        foot = removed.track[m]
+        n = built.plane.surface_normal(position[k])
+        v = velocity[k] - (velocity[k] @ n) * n
+        a1 = np.cross(n, [1.0, 0.0, 0.0])
+        a1 /= np.linalg.norm(a1)
+        a2 = np.cross(n, a1)
+        offsets = (rr * np.cos(tt))[:, None] * a1 + (rr * np.sin(tt))[:, None] * a2
+        landed, normals, faces = built.plane.project(foot + offsets)
+        on = (
+            (faces >= 0)
+            & (normals @ n > 0.5)
+            & (np.linalg.norm(landed - foot - offsets, axis=1) < 1e-3)
+        )
+        speed = np.linalg.norm(v + process.spindle_speed * np.cross(n, offsets), axis=1)
+        mean = float(np.sum((rr * speed)[on]) / np.sum(rr[on]))
+        expected += process.preston * columns["contact_force"][k] * mean * dt[k]
+    assert np.sum(removed.track_volume[picked]) == pytest.approx(expected, rel=0.01)
+    assert volume == pytest.approx(np.sum(removed.track_volume), rel=1e-9)
+    summary = removed.summary()
+    assert summary.coverage_percent > 90.0
+    assert 0.0 < summary.removal_std_percent < 200.0
 
 
 def test_rows_cut_at_the_hole_go_round_it_at_the_margin_or_lift_over_it(part):

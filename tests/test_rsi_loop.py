@@ -800,3 +800,57 @@ def test_a_planned_job_on_a_mesh_part_runs_over_rsi(tmp_path):
     assert force[t < 2.0].max() == 0.0
     stroke = (t >= 3.5) & (t <= 7.5)
     assert np.sqrt(np.mean((force[stroke] - 10.0) ** 2)) <= 0.03 * 10.0
+
+
+@pytest.mark.slow  # the slower tier: the plane job over RSI in lock-step, 7.5 s
+def test_a_robot_session_s_log_gives_simulate_s_removal_map(tmp_path):
+    # a real session's removal is read from its log after the run (cmffc removal LOG)
+    from cmffc.analysis.removal import removal
+    from cmffc.cli.removal import read_log
+    from cmffc.scenario import build, loads
+    from cmffc.scenario.removal import process_of, removal_of
+
+    text = paper.scenario_text("polish-plane-ur5") + (
+        '\n[process]\npreston = 1e-12\npad = "flat"\npad_radius = 0.008\nspindle_speed = 600.0\n'
+    )
+    scenario = tmp_path / "plane.toml"
+    scenario.write_text(text)
+    emulator, code, out, _data = run_pair(
+        tmp_path,
+        str(scenario),
+        CONFIG_PATH,
+        4,
+        "absolute",
+        7.5,
+        extra=("--max-correction-mm", "250"),  # the 0.2-m stroke: past RSI's default 50 mm
+    )
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    session = read_log(tmp_path / "c" / "rsi-client.csv")
+    spec = loads(text)
+    built = build(spec)
+    simulated = built.run().columns()
+    expected = removal_of(spec, built.plane, simulated)
+    # the session's depth on the same sites
+    got = removal(session, built.plane, process_of(spec), expected.sites)
+    difference = np.sqrt(np.mean((got.depth - expected.depth) ** 2))
+    assert difference <= 0.01 * np.sqrt(np.mean(expected.depth**2))
+    assert got.summary().removed_volume == pytest.approx(
+        expected.summary().removed_volume, rel=0.01
+    )
+    # and the command on the session's log writes its map
+    rc = subprocess.run(
+        [
+            *CLI,
+            "removal",
+            str(tmp_path / "c" / "rsi-client.csv"),
+            str(scenario),
+            "--out",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert rc.returncode == 0, rc.stdout + rc.stderr
+    assert (tmp_path / "r" / "polish-plane-ur5_removal.npz").is_file()

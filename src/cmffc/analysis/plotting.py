@@ -24,6 +24,7 @@ __all__ = [
     "plot_force",
     "plot_path",
     "plot_plan",
+    "plot_removal",
     "plot_result",
     "plot_stability_map",
     "plot_sweep",
@@ -496,4 +497,73 @@ def plot_plan(
     ax.set_zlabel("z [mm]")
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def plot_removal(
+    points: np.ndarray,
+    depth: np.ndarray,
+    region: np.ndarray,
+    facing: np.ndarray,
+    track: np.ndarray,
+    faces: np.ndarray | None = None,
+    title: str = "",
+) -> Any:
+    """The removal map seen along ``facing``: depth [µm] in colour, the contact's track.
+
+    Args:
+        points: the sites [m], base frame, (N, 3).
+        depth: the depth removed at each [m], (N,).
+        region: the worked region's sites (the others are drawn faded), (N,) bool.
+        facing: the direction the part is seen from (towards the viewer), (3,).
+        track: the contact points in order [m], (K, 3).
+        faces: a mesh part's faces (M, 3) over the sites; None triangulates them.
+        title: the figure's title.
+    """
+    import matplotlib.tri as mtri
+
+    plt = _pyplot()
+    w = np.asarray(facing, dtype=float) / np.linalg.norm(facing)
+    # u: the base axis with the longest extent across the view, v = w × u
+    axes = np.eye(3) - np.outer(np.eye(3) @ w, w)
+    spans = [float(np.ptp(points @ a)) if np.linalg.norm(a) > 0.3 else 0.0 for a in axes]
+    u = axes[int(np.argmax(spans))]
+    u /= np.linalg.norm(u)
+    v = np.cross(w, u)
+    shown = np.ones(len(points), dtype=bool)
+    if faces is not None:  # the faces seen from the approach (not the part's back or walls)
+        a, b, c = (points[faces[:, k]] for k in range(3))
+        faces = faces[np.cross(b - a, c - a) @ w > 0.0]
+        shown = np.zeros(len(points), dtype=bool)
+        shown[faces.ravel()] = True
+    mm = 1e3
+    pu, pv = points @ u * mm, points @ v * mm
+    span_u, span_v = max(float(np.ptp(pu[shown])), 1e-9), max(float(np.ptp(pv[shown])), 1e-9)
+    height = float(np.clip(7.0 * span_v / span_u + 1.0, 3.0, 9.0))
+    fig, ax = plt.subplots(figsize=(9, height))
+    # the colours span the region's depths to their 99th percentile: a dwell's spot
+    # (many times the mean) is drawn at the top colour rather than washing out the rest
+    judged = depth[np.asarray(region, dtype=bool)] if np.any(region) else depth
+    top = float(np.percentile(judged, 99.0)) if len(judged) else 0.0
+    scale, unit = (1e9, "nm") if top < 1e-6 else (1e6, "µm")
+    triangulation = mtri.Triangulation(pu, pv, triangles=faces)
+    image = ax.tripcolor(
+        triangulation,
+        depth * scale,
+        shading="gouraud",
+        cmap="viridis",
+        vmin=0.0,
+        vmax=max(top * scale, 1e-30),
+    )
+    outside = ~np.asarray(region, dtype=bool) & shown
+    if np.any(outside):
+        ax.scatter(pu[outside], pv[outside], s=1, color="white", alpha=0.3, linewidths=0)
+    if len(track):
+        ax.plot(track @ u * mm, track @ v * mm, color="black", linewidth=0.4, alpha=0.6)
+    fig.colorbar(image, ax=ax, label=f"depth removed [{unit}]", shrink=0.8, extend="max")
+    ax.set_aspect("equal")
+    ax.set_xlabel("u [mm] (seen from the approach; faded: outside the worked region)")
+    ax.set_ylabel("v [mm]")
+    ax.set_title(title)
+    fig.tight_layout()
     return fig

@@ -274,6 +274,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
     figures = f"{out / (name + '.png')}" + (f", {out / (name + '-path.png')}" if spec.path else "")
     print(f"wrote {out / (name + '.csv')} and {figures}")
+    if spec.process is not None:
+        from cmffc.cli.removal import write_removal
+
+        # from the CSV's own columns: `cmffc removal` on the CSV is this computation
+        write_removal(spec, built.plane, result.columns(), out, name, f"{name}.csv")
     return 0
 
 
@@ -639,6 +644,10 @@ def _build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--out", default=None, help="output directory (default: here)")
     plan.add_argument("--force", action="store_true", help="write into a non-empty directory")
     plan.set_defaults(func=_cmd_plan)
+
+    from cmffc.cli import removal
+
+    removal.add_parser(sub)
 
     swp = sub.add_parser("sweep", help="run a parameter study (a sweep file) into a Parquet table")
     swp.add_argument("file", help="sweep TOML file")

@@ -229,7 +229,9 @@ def write_report(out: str | None, name: str, lines: list[str]) -> None:
         (tmp / name).write_text("\n".join(lines) + "\n")
 
 
-#: The columns of a driver session's log (``rsi-client.csv``, ``egm-client.csv``, …).
+#: The columns of a driver session's log (``rsi-client.csv``, ``egm-client.csv``, …):
+#: ``actual_*`` is the tool point the robot reported (or its joints' model's) [m], base
+#: frame, which ``cmffc removal`` reads with ``t`` and ``contact_force``.
 SESSION_COLUMNS = (
     "t",
     "contact_force",
@@ -237,6 +239,9 @@ SESSION_COLUMNS = (
     "status",
     "object_stiffness_estimate",
     "object_damping_estimate",
+    "actual_x",
+    "actual_y",
+    "actual_z",
 )
 
 
@@ -249,6 +254,9 @@ def _session_arrays(report: Any) -> tuple[np.ndarray, ...]:
         report.status,
         report.stiffness_estimate,
         report.damping_estimate,
+        report.position[:, 0],
+        report.position[:, 1],
+        report.position[:, 2],
     )
 
 

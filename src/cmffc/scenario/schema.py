@@ -34,6 +34,7 @@ __all__ = [
     "ObjectModelSpec",
     "ObjectSpec",
     "PathSpec",
+    "ProcessSpec",
     "RobotSpec",
     "SafetySpec",
     "Scenario",
@@ -280,6 +281,90 @@ class SimulationSpec(Strict):
     )
 
 
+Poisson = Annotated[float, Field(ge=0, lt=0.5, allow_inf_nan=False)]
+
+
+class ProcessSpec(Strict):
+    """The removal process: Preston's law, the tool's contact and its motion.
+
+    Absent, no removal is computed. See `cmffc.analysis.removal`.
+    """
+
+    preston: Positive = key(
+        "Preston's coefficient k_p: removal rate per pressure and speed", "m²/N"
+    )
+    pad: Literal["flat", "ball"] = key(
+        '"flat": uniform pressure over a disc of pad_radius; "ball": Hertz contact of a '
+        "ball of ball_radius (with the moduli)",
+        default="flat",
+    )
+    pad_radius: Positive | None = key("the flat pad's radius (pad = 'flat')", "m", default=None)
+    ball_radius: Positive | None = key("the ball's radius (pad = 'ball')", "m", default=None)
+    pad_modulus: Positive | None = key(
+        "the ball's Young's modulus (pad = 'ball')", "Pa", default=None
+    )
+    part_modulus: Positive | None = key(
+        "the part's Young's modulus (pad = 'ball')", "Pa", default=None
+    )
+    pad_poisson: Poisson = key("the ball's Poisson's ratio (pad = 'ball')", default=0.45)
+    part_poisson: Poisson = key("the part's Poisson's ratio (pad = 'ball')", default=0.3)
+    spindle_speed: NonNegative = key("the tool's spin about its axis", "rpm", default=0.0)
+    orbit_eccentricity: NonNegative = key("a random-orbit tool's orbit radius", "m", default=0.0)
+    orbit_speed: NonNegative = key(
+        "the orbit's speed (with orbit_eccentricity)", "rpm", default=0.0
+    )
+    target_depth: Positive | None = key("the depth the job should remove", "m", default=None)
+    resolution: Positive | None = key(
+        "the grid's spacing on a part other than a mesh (a mesh's vertices are its sites); "
+        "default: a quarter of the contact radius at the desired force",
+        "m",
+        default=None,
+    )
+    contact_threshold: NonNegative | None = key(
+        "samples with a contact force above this remove material; default: "
+        "controller.contact_threshold",
+        "N",
+        default=None,
+    )
+    @model_validator(mode="after")
+    def _pad_keys(self) -> ProcessSpec:
+        need = (
+            ("pad_radius",)
+            if self.pad == "flat"
+            else ("ball_radius", "pad_modulus", "part_modulus")
+        )
+        other = (
+            ("ball_radius", "pad_modulus", "part_modulus")
+            if self.pad == "flat"
+            else ("pad_radius",)
+        )
+        for name in need:
+            if getattr(self, name) is None:
+                raise ValueError(f"process.{name}: required with process.pad = {self.pad!r}")
+        for name in other:
+            if getattr(self, name) is not None:
+                raise ValueError(
+                    f"process.{name} = {getattr(self, name)!r} does not apply to "
+                    f"process.pad = {self.pad!r}; remove it"
+                )
+        if (self.orbit_eccentricity > 0) != (self.orbit_speed > 0):
+            raise ValueError(
+                f"process.orbit_eccentricity = {self.orbit_eccentricity:g} m and "
+                f"process.orbit_speed = {self.orbit_speed:g} rpm: an orbit needs both > 0 "
+                "(or both 0: no orbit)"
+            )
+        return self
+
+    def effective_modulus(self) -> float:
+        """The ball contact's E* [Pa]: 1/E* = (1 − ν₁²)/E₁ + (1 − ν₂²)/E₂ (0 for a flat pad)."""
+        if self.pad_modulus is None or self.part_modulus is None:
+            return 0.0
+        return 1.0 / (
+            (1.0 - self.pad_poisson**2) / self.pad_modulus
+            + (1.0 - self.part_poisson**2) / self.part_modulus
+        )
+
+
 #: The contact threshold must be at least this many times the force noise's RMS: the
 #: noise then crosses it at a sample with probability 3e-7 (one-sided, Gaussian), about
 #: once in 4 hours at 4 ms.
@@ -305,6 +390,9 @@ class Scenario(Strict):
         default=None,
     )
     simulation: SimulationSpec = SimulationSpec()
+    process: ProcessSpec | None = key(
+        "the removal process (Preston's law); default: no removal computed", default=None
+    )
 
     @model_validator(mode="after")
     def _planned_on_a_mesh(self) -> Scenario:

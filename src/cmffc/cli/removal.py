@@ -1,0 +1,100 @@
+"""``cmffc removal LOG SCENARIO``, and the removal `cmffc simulate` writes beside its CSV."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cmffc.exceptions import ConfigError
+from cmffc.outputs import staging
+
+__all__ = ["add_parser", "read_log", "write_removal"]
+
+
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    """The numeric columns of a force CSV or a robot session's log, by name.
+
+    Raises:
+        ConfigError: a file that is missing, empty or not a CSV with a header.
+    """
+    if not path.is_file():
+        raise ConfigError(f"LOG {str(path)!r}: no such file")
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if len(rows) < 2 or not rows[0]:
+        raise ConfigError(f"LOG {str(path)!r} has no header and samples: not a cmffc log")
+    names, body = rows[0], rows[1:]
+    out: dict[str, np.ndarray] = {}
+    for i, name in enumerate(names):
+        try:
+            out[name] = np.array([float(r[i]) if r[i] != "" else math.nan for r in body])
+        except (ValueError, IndexError):
+            continue  # a text column (mode, status): removal does not read it
+    return out
+
+
+def write_removal(
+    spec: Any, surface: Any, columns: Mapping[str, np.ndarray], out: Path, name: str, source: str
+) -> Any:
+    """Compute the removal, write ``NAME_removal.npz`` and ``.png`` into ``out``, print it.
+
+    Returns the map, or None without ``[process]``.
+    """
+    from cmffc.analysis.plotting import save_figure
+    from cmffc.scenario.removal import removal_of
+
+    result = removal_of(spec, surface, columns, source)
+    if result is None:
+        return None
+    with staging(out) as tmp:
+        result.to_npz(tmp / f"{name}_removal.npz")
+        save_figure(result.plot(f"{name}: depth removed"), tmp / f"{name}_removal.png")
+    for key, value in result.summary().rows():
+        if value is not None:
+            print(f"{key:24s} {value:.6g}")
+    print(f"wrote {out / (name + '_removal.npz')} and {out / (name + '_removal.png')}")
+    return result
+
+
+def _cmd_removal(args: argparse.Namespace) -> int:
+    from cmffc.scenario import build, load
+
+    spec, folder = load(args.scenario)
+    if spec.process is None:
+        raise ConfigError(
+            f"{args.scenario}: no [process] section; removal needs Preston's coefficient and "
+            "the pad (see the scenario reference's process keys)"
+        )
+    name = spec.name or Path(args.scenario).stem
+    log = Path(args.log)
+    columns = read_log(log)
+    built = build(spec, folder)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"cmffc removal: {log} on {name}")
+    write_removal(spec, built.plane, columns, out, name, f"LOG {str(log)!r}")
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Add ``cmffc removal`` to the command's subparsers."""
+    p = sub.add_parser(
+        "removal",
+        help="what a logged run removed from the part (Preston's law), from its force log",
+        description=(
+            "Read a force CSV (cmffc simulate's) or a robot session's log (cmffc rsi, egm, "
+            "ur with --out) and the scenario it ran, and write NAME_removal.npz and "
+            "NAME_removal.png: the depth removed over the part, from the logged contact "
+            "force, tool position and time."
+        ),
+    )
+    p.add_argument("log", help="the log: a CSV with t, contact_force, actual_x, actual_y, actual_z")
+    p.add_argument("scenario", help="the scenario file the log ran (with a [process] section)")
+    p.add_argument("--out", default=".", help="the directory to write into (default: here)")
+    p.set_defaults(func=_cmd_removal)
