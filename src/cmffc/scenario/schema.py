@@ -326,6 +326,7 @@ class ProcessSpec(Strict):
         "N",
         default=None,
     )
+
     @model_validator(mode="after")
     def _pad_keys(self) -> ProcessSpec:
         need = (
