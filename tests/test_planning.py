@@ -278,6 +278,37 @@ def test_a_job_s_strokes_stop_at_corners_and_take_the_segment_s_speed():
     assert speed == pytest.approx(0.0, abs=1e-12)
 
 
+def test_a_feed_per_waypoint_sets_the_cruise_speed_of_each_step():
+    line = np.array([[0.0, 0, 0], [0.01, 0, 0], [0.02, 0, 0], [0.03, 0, 0]])
+    up = np.tile([0.0, 0.0, 1.0], (4, 1))
+    feeds = np.array([0.01, 0.01, 0.03, 0.03])  # steps at 0.01, 0.02 and 0.03 m/s
+    job = SurfaceJob((SurfaceSegment(line, up, feeds=feeds),), speed=0.02, ramp_time=0.1)
+    plain = SurfaceJob((SurfaceSegment(line, up),), speed=0.02, ramp_time=0.1)
+    # cruise time: each 10-mm step at its mean feed, plus the ramp (as the plain stroke's)
+    expected = 0.01 / 0.01 + 0.01 / 0.02 + 0.01 / 0.03 + 0.1
+    assert job.duration(0) == pytest.approx(expected, rel=1e-12)
+    assert plain.duration(0) == pytest.approx(0.03 / 0.02 + 0.1, rel=1e-12)
+    # in the middle of each step the tool moves at that step's feed
+    t, found = 0.0, []
+    for target in (0.005, 0.015, 0.025):
+        while job.at(0, t)[0][0] < target:
+            t += 1e-4
+        found.append(job.at(0, t)[3])
+    assert found == pytest.approx([0.01, 0.02, 0.03], rel=1e-9)
+    # the point moves continuously along the line, its speed the derivative of its place
+    times = np.linspace(0.0, job.duration(0), 4001)
+    x = np.array([job.at(0, tt)[0][0] for tt in times])
+    speed = np.array([job.at(0, tt)[3] for tt in times])
+    assert np.all(np.diff(x) >= -1e-15)
+    numeric = np.gradient(x, times)
+    # away from the steps' ends, where the feed changes (the speed steps there)
+    inner = (np.abs(x - 0.01) > 1e-4) & (np.abs(x - 0.02) > 1e-4)
+    inner[[0, -1]] = False
+    assert np.max(np.abs(numeric[inner] - speed[inner])) < 1e-3 * 0.03
+    with pytest.raises(ConfigError, match="one finite speed > 0"):
+        SurfaceSegment(line, up, feeds=np.array([0.01, 0.0, 0.01, 0.01]))
+
+
 def test_the_shipped_cad_job_works_every_segment_to_the_polishing_targets():
     from cmffc.scenario import build, load
 

@@ -346,6 +346,62 @@ def _pressure(process: Process, r: np.ndarray, radius: float, rim: float) -> np.
     return ball
 
 
+class _Contact:
+    """The removal rate of one contact over the sites near it (the per-sample kernel)."""
+
+    def __init__(self, process: Process, sites: Sites) -> None:
+        from scipy.spatial import cKDTree
+
+        self.process, self.sites = process, sites
+        self.tree = cKDTree(sites.points)
+        phases = ORBIT_PHASES if process.orbit_eccentricity > 0.0 else 1
+        self.angles = 2.0 * np.pi * np.arange(phases) / phases
+        self.rim = sites.spacing
+
+    def rate(
+        self, foot: np.ndarray, n: np.ndarray, v: np.ndarray, force: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The sites under a contact at ``foot`` and their removal rates [m/s].
+
+        Args:
+            foot: the contact point [m], (3,).
+            n: the outward normal there, (3,).
+            v: the contact point's velocity along the surface [m/s], (3,).
+            force: the normal force [N].
+
+        Returns the sites' indices (empty if none lies under the contact) and the rates.
+        """
+        process, sites, rim = self.process, self.sites, self.rim
+        e, wo, ws = process.orbit_eccentricity, process.orbit_speed, process.spindle_speed
+        radius = process.contact_radius(force)
+        near = np.asarray(self.tree.query_ball_point(foot, radius + e + rim), dtype=np.int64)
+        if near.size:
+            near = near[sites.normals[near] @ n > 0.5]  # this side of the part
+        if near.size == 0:
+            return near, np.zeros(0)
+        d = sites.points[near] - foot
+        d -= np.outer(d @ n, n)
+        a1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a1 /= np.linalg.norm(a1)
+        a2 = np.cross(n, a1)
+        rate = np.zeros(near.size)
+        phases = len(self.angles)
+        for phi in self.angles:
+            offset = e * (math.cos(phi) * a1 + math.sin(phi) * a2)
+            orbit = e * wo * (-math.sin(phi) * a1 + math.cos(phi) * a2)
+            rel = d - offset
+            shape = _pressure(process, np.linalg.norm(rel, axis=1), radius, rim)
+            carried = float(shape @ sites.area[near])
+            if not carried > 0.0:  # a contact smaller than the sites' spacing
+                shape = np.zeros(near.size)
+                shape[np.argmin(np.linalg.norm(rel, axis=1))] = 1.0
+                carried = float(shape @ sites.area[near])
+            pressure = shape * (force / carried)
+            speed = np.linalg.norm(v + orbit + ws * np.cross(n, rel), axis=1)
+            rate += process.preston * pressure * speed / phases
+        return near, rate
+
+
 def removal(
     columns: Mapping[str, np.ndarray],
     surface: Surface,
@@ -367,21 +423,15 @@ def removal(
         CmffcError: a contact that falls outside the sites (they do not cover the part
             worked).
     """
-    from scipy.spatial import cKDTree
-
     t, force, position = _log(columns, source)
     dt = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
     velocity = np.gradient(position, t, axis=0)
     contact = np.flatnonzero(np.isfinite(force) & (force > process.contact_threshold))
-    tree = cKDTree(sites.points)
+    kernel = _Contact(process, sites)
     depth = np.zeros(len(sites.points))
-    e, wo, ws = process.orbit_eccentricity, process.orbit_speed, process.spindle_speed
-    phases = ORBIT_PHASES if e > 0.0 else 1
-    angles = 2.0 * math.pi * np.arange(phases) / phases
     track = np.empty((len(contact), 3))
     volumes = np.empty(len(contact))
     facing = np.zeros(3)
-    rim = sites.spacing
     for m, k in enumerate(contact):
         x = position[k]
         n = surface.surface_normal(x)
@@ -389,34 +439,12 @@ def removal(
         track[m] = foot
         facing += n
         v = velocity[k] - (velocity[k] @ n) * n
-        radius = process.contact_radius(float(force[k]))
-        near = np.asarray(tree.query_ball_point(foot, radius + e + rim), dtype=np.int64)
-        if near.size:
-            near = near[sites.normals[near] @ n > 0.5]  # this side of the part
+        near, rate = kernel.rate(foot, n, v, float(force[k]))
         if near.size == 0:
             raise CmffcError(
                 f"{source}: the contact at t = {t[k]:g} s, {foot.round(4).tolist()} m, is off "
                 "the part's sites: they do not cover the part the job worked"
             )
-        d = sites.points[near] - foot
-        d -= np.outer(d @ n, n)
-        a1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        a1 /= np.linalg.norm(a1)
-        a2 = np.cross(n, a1)
-        rate = np.zeros(near.size)
-        for phi in angles:
-            offset = e * (math.cos(phi) * a1 + math.sin(phi) * a2)
-            orbit = e * wo * (-math.sin(phi) * a1 + math.cos(phi) * a2)
-            rel = d - offset
-            shape = _pressure(process, np.linalg.norm(rel, axis=1), radius, rim)
-            carried = float(shape @ sites.area[near])
-            if not carried > 0.0:  # a contact smaller than the sites' spacing
-                shape = np.zeros(near.size)
-                shape[np.argmin(np.linalg.norm(rel, axis=1))] = 1.0
-                carried = float(shape @ sites.area[near])
-            pressure = shape * (float(force[k]) / carried)
-            speed = np.linalg.norm(v + orbit + ws * np.cross(n, rel), axis=1)
-            rate += process.preston * pressure * speed / phases
         depth[near] += rate * dt[k]
         volumes[m] = float(rate @ sites.area[near]) * dt[k]
     if not np.linalg.norm(facing) > 0.0:

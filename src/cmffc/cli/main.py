@@ -354,6 +354,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             f"job's estimated {planned.duration:.1f} s"
         )
     print(f"wrote {out / (name + '_path.csv')} and {out / (name + '_plan.png')}")
+    if args.even_removal:
+        from cmffc.cli.removal import write_even
+
+        write_even(spec, folder, planned, out, name, args.min_speed, args.max_speed)
+    elif args.min_speed is not None or args.max_speed is not None:
+        raise ConfigError("--min-speed and --max-speed go with --even-removal")
     return 0
 
 
@@ -643,6 +649,18 @@ def _build_parser() -> argparse.ArgumentParser:
     plan.add_argument("file", help="scenario TOML file with a planned [path] on a mesh part")
     plan.add_argument("--out", default=None, help="output directory (default: here)")
     plan.add_argument("--force", action="store_true", help="write into a non-empty directory")
+    plan.add_argument(
+        "--even-removal",
+        action="store_true",
+        help="also solve a feed per waypoint that evens the removal ([process] needed) and "
+        "write NAME_feeds.csv and the job with it, NAME_even.toml",
+    )
+    plan.add_argument(
+        "--min-speed", type=float, help="the slowest feed [m/s] (default: half path.speed)"
+    )
+    plan.add_argument(
+        "--max-speed", type=float, help="the fastest feed [m/s] (default: twice path.speed)"
+    )
     plan.set_defaults(func=_cmd_plan)
 
     from cmffc.cli import removal

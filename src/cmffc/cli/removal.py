@@ -14,7 +14,7 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 from cmffc.outputs import staging
 
-__all__ = ["add_parser", "read_log", "write_removal"]
+__all__ = ["add_parser", "read_log", "write_even", "write_removal"]
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
@@ -60,6 +60,98 @@ def write_removal(
             print(f"{key:24s} {value:.6g}")
     print(f"wrote {out / (name + '_removal.npz')} and {out / (name + '_removal.png')}")
     return result
+
+
+def write_even(
+    spec: Any,
+    folder: Path,
+    planned: Any,
+    out: Path,
+    name: str,
+    min_speed: float | None,
+    max_speed: float | None,
+) -> None:
+    """``cmffc plan --even-removal``: solve the feeds, write them and the job that uses them.
+
+    Writes ``NAME_feeds.csv`` (segment, waypoint, speed [m/s]) and ``NAME_even.toml``
+    (the scenario with ``path.feeds`` set, its files found from ``out``), and prints the
+    predicted evenness before and after.
+    """
+    import os
+
+    import tomli_w
+
+    from cmffc.analysis.feed import even_feed
+    from cmffc.scenario.objects import job_of
+    from cmffc.scenario.removal import mesh_sites, process_of
+    from cmffc.scenario.schema import SafetySpec
+
+    process = process_of(spec)
+    if process is None:
+        raise ConfigError(
+            f"--even-removal needs a [process] section in {name}'s scenario (Preston's "
+            "coefficient, the pad, its spindle or orbit)"
+        )
+    speed = float(spec.path.speed)
+    low = min_speed if min_speed is not None else 0.5 * speed
+    high = max_speed if max_speed is not None else 2.0 * speed
+    guard = spec.safety or SafetySpec()
+    if high > 0.9 * guard.max_speed:
+        raise ConfigError(
+            f"--max-speed {high:g} m/s: the guard's safety.max_speed = {guard.max_speed:g} m/s "
+            f"would limit it; use at most {0.9 * guard.max_speed:g} m/s"
+        )
+    sites = mesh_sites(spec, planned.surface)
+    job = job_of(spec, planned.surface, folder)
+    if job is None:
+        raise ConfigError("--even-removal needs a planned path (mesh-raster, mesh-boundary, cl)")
+    schedule = even_feed(
+        job,
+        sites,
+        process,
+        spec.controller.desired_force,
+        low,
+        high,
+        process.target_depth,
+        dt=spec.simulation.dt,
+        max_turn_rate=guard.max_rotation_speed,
+    )
+    data = spec.model_dump(exclude_none=True)
+    data["name"] = f"{name}-even"
+    data["description"] = f"{spec.description} (feeds from cmffc plan --even-removal)".strip()
+    data["path"]["feeds"] = f"{name}_feeds.csv"
+
+    def found(file: str) -> str:  # relative to out where that stays short, else absolute
+        where = (folder / file).resolve()
+        relative = os.path.relpath(where, out.resolve())
+        return relative if not relative.startswith("..") else str(where)
+
+    data["object"]["file"] = found(spec.object.file)
+    if spec.robot.model.endswith(".urdf"):
+        data["robot"]["model"] = found(spec.robot.model)
+    with staging(out) as tmp:
+        with (tmp / f"{name}_feeds.csv").open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["segment", "waypoint", "speed"])
+            for k, feeds in enumerate(schedule.feeds):
+                for j, v in enumerate(feeds):
+                    writer.writerow([k, j, repr(float(v))])
+        (tmp / f"{name}_even.toml").write_text(
+            f"# {name} with a feed per waypoint that evens its removal: cmffc plan "
+            "--even-removal wrote it\n" + tomli_w.dumps(data)
+        )
+    feeds = np.concatenate(schedule.feeds)
+    print("even removal (predicted for the job as planned: its dwells, strokes and stops):")
+    print(
+        f"removal std/mean         {schedule.std_percent(schedule.before):.1f} % at "
+        f"{speed:g} m/s -> {schedule.std_percent(schedule.after):.1f} %"
+    )
+    print(
+        f"feeds                    {feeds.min():.4g} to {feeds.max():.4g} m/s "
+        f"(allowed {low:g} to {high:g})"
+    )
+    print(f"strokes' time            {schedule.time_before:.1f} s -> {schedule.time_after:.1f} s")
+    print(f"wrote {out / (name + '_feeds.csv')} and {out / (name + '_even.toml')}")
 
 
 def _cmd_removal(args: argparse.Namespace) -> int:

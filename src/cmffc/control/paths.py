@@ -324,11 +324,15 @@ class SurfaceSegment:
         points: the waypoints on the part's surface (N, 3) [m], base frame, N ≥ 2.
         normals: the part's outward unit normals there (N, 3).
         speed: this segment's cruising speed [m/s] (a CL file's feed), or None: the job's.
+        feeds: a feed per waypoint [m/s] (N,) that the cruise follows (each step between
+            two waypoints at the mean of theirs), or None: one speed. A feed schedule
+            (`cmffc plan --even-removal`) gives one.
     """
 
     points: np.ndarray
     normals: np.ndarray
     speed: float | None = None
+    feeds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p = np.asarray(self.points, dtype=float)
@@ -344,6 +348,14 @@ class SurfaceSegment:
         keep = np.concatenate(([True], steps > 1e-9))  # repeated waypoints merged
         object.__setattr__(self, "points", p[keep])
         object.__setattr__(self, "normals", (n / length[:, None])[keep])
+        if self.feeds is not None:
+            f = np.asarray(self.feeds, dtype=float)
+            if f.shape != (len(p),) or not np.all(np.isfinite(f)) or not np.all(f > 0):
+                raise ConfigError(
+                    f"a path segment's feeds must be one finite speed > 0 [m/s] per waypoint "
+                    f"({len(p)}), got shape {f.shape}"
+                )
+            object.__setattr__(self, "feeds", f[keep])
         if len(self.points) < 2:
             raise ConfigError("a path segment's waypoints all coincide")
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
@@ -356,27 +368,43 @@ class SurfaceSegment:
 
 
 class _Stroke:
-    """A run of a segment's polyline without corners, traversed from rest to rest."""
+    """A run of a segment's polyline without corners, traversed from rest to rest.
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, speed: float, ramp: float):
+    With feeds (a speed per step, (N − 1,)), the stroke's smooth profile runs on a warped
+    arc σ, dσ = ds · speed / feed: at cruise σ̇ = speed, and so ṡ = the step's feed.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        speed: float,
+        ramp: float,
+        feeds: np.ndarray | None = None,
+    ):
         self.points, self.normals = points, normals
         steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
         self.arc = np.concatenate(([0.0], np.cumsum(steps)))
+        self.scale = np.ones(len(steps)) if feeds is None else feeds / speed  # ds/dσ per step
+        self.warped = np.concatenate(([0.0], np.cumsum(steps / self.scale)))
         self.length = float(self.arc[-1])
-        self.speed = min(speed, self.length / ramp)
+        span = float(self.warped[-1])
+        self.speed = min(speed, span / ramp)
+        self.span = span
         self.ramp = ramp
-        self.duration = self.length / self.speed + ramp
+        self.duration = span / self.speed + ramp
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
         """Point, normal, unit tangent, speed ṡ and acceleration s̈ at ``t`` [s] into it."""
-        s, sd, sdd = _stroke(self.length, self.speed, self.ramp, t)
-        i = int(np.clip(np.searchsorted(self.arc, s, side="right") - 1, 0, len(self.arc) - 2))
-        piece = self.arc[i + 1] - self.arc[i]
-        r = (s - self.arc[i]) / piece
+        sigma, sd, sdd = _stroke(self.span, self.speed, self.ramp, t)
+        w = self.warped
+        i = int(np.clip(np.searchsorted(w, sigma, side="right") - 1, 0, len(w) - 2))
+        r = (sigma - w[i]) / (w[i + 1] - w[i])
         a, b = self.points[i], self.points[i + 1]
         n = (1.0 - r) * self.normals[i] + r * self.normals[i + 1]
-        tangent = (b - a) / piece
-        return a + r * (b - a), n / np.linalg.norm(n), tangent, sd, sdd
+        tangent = (b - a) / (self.arc[i + 1] - self.arc[i])
+        k = float(self.scale[i])
+        return a + r * (b - a), n / np.linalg.norm(n), tangent, k * sd, k * sdd
 
 
 def _strokes(segment: SurfaceSegment, speed: float, ramp: float) -> list[_Stroke]:
@@ -386,7 +414,12 @@ def _strokes(segment: SurfaceSegment, speed: float, ramp: float) -> list[_Stroke
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     turn = np.degrees(np.arccos(np.clip(np.sum(d[:-1] * d[1:], axis=1), -1.0, 1.0)))
     cuts = [0, *(int(i) + 1 for i in np.flatnonzero(turn > CORNER_DEG)), len(p) - 1]
-    return [_Stroke(p[a : b + 1], n[a : b + 1], speed, ramp) for a, b in pairwise(cuts)]
+    f = segment.feeds
+    steps = None if f is None else 0.5 * (f[:-1] + f[1:])
+    return [
+        _Stroke(p[a : b + 1], n[a : b + 1], speed, ramp, None if steps is None else steps[a:b])
+        for a, b in pairwise(cuts)
+    ]
 
 
 @dataclass(frozen=True)

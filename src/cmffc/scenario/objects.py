@@ -7,7 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from cmffc.control.paths import CirclePath, LinePath, SurfaceJob, WaypointPath, raster
+from cmffc.control.paths import (
+    CirclePath,
+    LinePath,
+    SurfaceJob,
+    SurfaceSegment,
+    WaypointPath,
+    raster,
+)
 from cmffc.control.paths import Path as Path_
 from cmffc.control.planning import Plan, cl_segments, mesh_boundary, mesh_raster, read_cl
 from cmffc.exceptions import ConfigError
@@ -31,6 +38,7 @@ __all__ = [
     "path_of",
     "plan_of",
     "task_rotation",
+    "with_feeds",
     "workpiece",
 ]
 
@@ -275,8 +283,11 @@ def job_of(scenario: Scenario, surface: Surface, folder: Path | None = None) -> 
     if plan is None or p is None:
         return None
     assert isinstance(p, MeshRasterSpec | MeshBoundarySpec | ClSpec)
+    segments = plan.segments
+    if p.feeds is not None:
+        segments = with_feeds(segments, (folder or Path.cwd()) / p.feeds)
     return SurfaceJob(
-        plan.segments,
+        segments,
         p.speed,
         p.ramp_time,
         p.dwell,
@@ -284,3 +295,43 @@ def job_of(scenario: Scenario, surface: Surface, folder: Path | None = None) -> 
         p.air_speed,
         math.radians(p.tilt),
     )
+
+
+def with_feeds(segments: tuple[SurfaceSegment, ...], file: Path) -> tuple[SurfaceSegment, ...]:
+    """The segments with the feeds of ``file`` (``path.feeds``: segment, waypoint, speed).
+
+    Raises:
+        ConfigError: a missing file, a bad value, or feeds that do not match the plan's
+            waypoints one for one (the part or the plan changed since they were written).
+    """
+    import csv
+    from dataclasses import replace
+
+    if not file.is_file():
+        raise ConfigError(f"path.feeds {str(file)!r} does not exist")
+    rows = list(csv.DictReader(file.read_text().splitlines()))
+    if not rows or not {"segment", "waypoint", "speed"} <= set(rows[0]):
+        raise ConfigError(f"path.feeds {str(file)!r} needs the columns segment, waypoint, speed")
+    feeds: list[list[float]] = [[] for _ in segments]
+    for line, row in enumerate(rows, start=2):
+        try:
+            k, j, v = int(row["segment"]), int(row["waypoint"]), float(row["speed"])
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"{file}:{line}: segment, waypoint and speed must be numbers"
+            ) from None
+        if not (0 <= k < len(segments)) or j != len(feeds[k]):
+            raise ConfigError(
+                f"{file}:{line}: segment {k}, waypoint {j} is not the plan's next waypoint; "
+                "the feeds were written for another plan (run cmffc plan --even-removal again)"
+            )
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"{file}:{line}: speed = {row['speed']!r} m/s; it must be > 0")
+        feeds[k].append(v)
+    for k, (seg, f) in enumerate(zip(segments, feeds, strict=True)):
+        if len(f) != len(seg.points):
+            raise ConfigError(
+                f"path.feeds {str(file)!r} gives segment {k} {len(f)} feeds for its "
+                f"{len(seg.points)} waypoints; the feeds were written for another plan"
+            )
+    return tuple(replace(s, feeds=np.array(f)) for s, f in zip(segments, feeds, strict=True))

@@ -26,7 +26,7 @@ from cmffc.scenario.shapes import MeshBoundarySpec, MeshRasterSpec, RasterSpec
 from cmffc.world.mesh import MeshSurface
 from cmffc.world.surfaces import Surface
 
-__all__ = ["RPM", "process_of", "removal_of"]
+__all__ = ["RPM", "mesh_sites", "process_of", "removal_of"]
 
 #: One revolution per minute [rad/s].
 RPM = 2.0 * math.pi / 60.0
@@ -62,7 +62,8 @@ def _band(scenario: Scenario, process: Process) -> float:
     return 0.5 * process.contact_radius(scenario.controller.desired_force)
 
 
-def _mesh(scenario: Scenario, surface: MeshSurface) -> Sites:
+def mesh_sites(scenario: Scenario, surface: MeshSurface) -> Sites:
+    """A mesh part's sites, its region the planned one (``path.margin`` inside its edge)."""
     path = scenario.path
     angle, margin = 80.0, 0.0
     if isinstance(path, MeshRasterSpec | MeshBoundarySpec):
@@ -110,7 +111,7 @@ def removal_of(
             f"{source} has no column {', '.join(missing)}; removal needs {', '.join(LOG_COLUMNS)}"
         )
     if isinstance(surface, MeshSurface):
-        sites = _mesh(scenario, surface)
+        sites = mesh_sites(scenario, surface)
     else:
         feet = _feet(surface, columns, process.contact_threshold)
         if len(feet) == 0:

@@ -248,6 +248,12 @@ class _PlannedPath(_Path):
         default=0.01,
     )
     air_speed: Positive = key("the speed of the moves in the air", "m/s", default=0.05)
+    feeds: str | None = key(
+        "a CSV of a feed per waypoint, columns segment, waypoint, speed [m/s], in the plan's "
+        "order (as `cmffc plan --even-removal` writes it), relative to the scenario file; "
+        "default: path.speed throughout",
+        default=None,
+    )
 
 
 class MeshRasterSpec(_PlannedPath):
