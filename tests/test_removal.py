@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -310,3 +311,74 @@ def test_the_removal_command_refuses_a_scenario_without_a_process(tmp_path, caps
     log.write_text("t,contact_force\n0,0\n")
     assert main(["removal", str(log), str(file)]) == 2
     assert "no [process] section" in capsys.readouterr().err
+
+
+# -- an even removal -----------------------------------------------------------------------
+
+EXAMPLE = Path(__file__).parents[1] / "examples" / "mesh"
+
+
+def test_even_removal_refuses_a_process_whose_depth_ignores_the_feed():
+    pytest.importorskip("trimesh")
+    from cmffc.analysis.feed import even_feed
+    from cmffc.scenario import load
+    from cmffc.scenario.removal import mesh_sites
+
+    spec, folder = load(EXAMPLE / "polish-freeform-ur5.toml")
+    built = build(spec, folder)
+    plain = Process(preston=KP, pad="flat", pad_radius=0.005)  # no spindle, no orbit
+    sites = mesh_sites(spec, built.plane)
+    with pytest.raises(ConfigError, match="does not depend on the feed"):
+        even_feed(built.supervisor.job, sites, plain, 10.0, 0.02, 0.08)
+    spinning = process_of(spec)
+    with pytest.raises(ConfigError, match=r"must bracket path\.speed"):
+        even_feed(built.supervisor.job, sites, spinning, 10.0, 0.05, 0.08)
+
+
+def test_feeds_that_do_not_match_the_plan_are_refused(tmp_path):
+    pytest.importorskip("trimesh")
+    from cmffc.scenario import load
+
+    spec, folder = load(EXAMPLE / "polish-freeform-ur5.toml")
+    feeds = tmp_path / "feeds.csv"
+    cases = {
+        "segment,waypoint,speed\n0,0,0.04\n0,1,0.04\n": "gives segment 0 2 feeds for its 577",
+        "segment,waypoint,speed\n0,0,0.04\n0,2,0.04\n": "is not the plan's next waypoint",
+        "segment,waypoint,speed\n0,0,-0.04\n": r"speed = '-0\.04' m/s",
+        "segment,waypoint\n0,0\n": "needs the columns segment, waypoint, speed",
+    }
+    for text, message in cases.items():
+        feeds.write_text(text)
+        changed = spec.replace({"path.feeds": str(feeds)})
+        with pytest.raises(ConfigError, match=message):
+            build(changed, folder)
+
+
+@pytest.mark.slow  # the slower tier: the shipped CAD job run twice, 45 s of job each
+def test_an_even_feed_evens_the_removal_of_the_shipped_cad_job(tmp_path, capsys):
+    pytest.importorskip("trimesh")
+    from cmffc.cli.main import main
+
+    example = EXAMPLE / "polish-freeform-ur5.toml"
+    assert main(["plan", str(example), "--out", str(tmp_path / "plan"), "--even-removal"]) == 0
+    said = capsys.readouterr().out
+    assert "removal std/mean" in said
+    evened = tmp_path / "plan" / "polish-freeform-ur5_even.toml"
+    assert evened.is_file()
+    assert main(["simulate", str(example), "--out", str(tmp_path / "before")]) == 0
+    assert main(["simulate", str(evened), "--out", str(tmp_path / "after")]) == 0
+    said = capsys.readouterr().out
+    assert "step-limit" not in said  # the feeds stay within the guard's limits
+
+    def summary(folder, name):
+        z = np.load(tmp_path / folder / f"{name}_removal.npz")
+        a, d, r = z["area"][z["region"]], z["depth"][z["region"]], z["region"]
+        mean = np.sum(a * d) / np.sum(a)
+        std = np.sqrt(np.sum(a * (d - mean) ** 2) / np.sum(a))
+        return 100 * std / mean, mean, r.sum()
+
+    std_before, mean_before, _ = summary("before", "polish-freeform-ur5")
+    std_after, mean_after, _ = summary("after", "polish-freeform-ur5-even")
+    # measured: 87 % -> 57 %; the mean depth kept (the target is the uniform feed's mean)
+    assert std_after < 0.8 * std_before
+    assert mean_after == pytest.approx(mean_before, rel=0.1)
