@@ -113,3 +113,33 @@ def test_a_mesh_job_s_recording_shows_the_part_s_mesh_and_the_planned_path(tmp_p
     assert strips is not None
     assert len(strips) == len(segments)
     np.testing.assert_allclose(np.array(strips[1]), segments[1], rtol=1e-6, atol=1e-9)
+
+
+def test_the_part_is_coloured_by_the_depth_removed_growing_over_time(tmp_path):
+    from cmffc.analysis.recording import depth_colours, record
+    from cmffc.scenario import build
+    from cmffc.scenario.cases import scenario
+    from cmffc.scenario.removal import removal_of
+
+    spec = scenario("polish-plane-ur5").replace(
+        {"process": {"preston": 1e-12, "pad_radius": 0.01}, "simulation.duration": 4.0}
+    )
+    built = build(spec)
+    result = built.run()
+    removed = removal_of(spec, built.plane, result.columns(), snapshots=8)
+    assert len(removed.history) == 8
+    # the history grows to the final map
+    np.testing.assert_array_equal(removed.history[-1][1], removed.depth)
+    sums = [float(np.sum(d)) for _, d in removed.history]
+    assert all(b >= a for a, b in zip(sums, sums[1:], strict=False))
+    rrd = record(result, built.robot, built.plane, tmp_path / "r.rrd", removal=removed)
+    found = columns(rrd, "/world/removal")
+    times = found["time"]
+    assert len(times) == 8
+    colours = found["Points3D:colors"]
+    first, last = np.array(colours[0], dtype=np.uint32), np.array(colours[-1], dtype=np.uint32)
+    top = float(np.percentile(removed.depth[removed.sites.region], 99.0))
+    expected = depth_colours(removed.depth, top).astype(np.uint32)
+    packed = (expected[:, 0] << 24) | (expected[:, 1] << 16) | (expected[:, 2] << 8) | 255
+    np.testing.assert_array_equal(last, packed)  # the last snapshot: the map's colours
+    assert np.count_nonzero(first != last) > 0  # and it changed as the tool went

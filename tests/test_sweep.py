@@ -257,6 +257,29 @@ def test_a_study_of_a_polishing_job_has_the_strokes_metrics():
     assert "force_rms_error" not in plain.columns  # a press has no stroke
 
 
+def test_a_study_can_vary_the_process_and_has_the_removal_metrics():
+    grid = {
+        "process.preston": [1e-12, 3e-12],
+        "process.pad_radius": [0.01],
+        "path.length": [0.05],
+        "simulation.duration": [4.0],
+    }
+    frame = sweep.run(
+        {"scenario": "polish-plane-ur5", "grid": grid}, executor=cf.ThreadPoolExecutor(2)
+    )
+    assert list(frame["status"]) == ["ok", "ok"]
+    for column in sweep.REMOVAL_METRICS:
+        assert column in frame.columns
+    volume = frame["removed_volume"].to_numpy()
+    assert volume[0] > 0
+    # Preston's law is linear in k_p: the same run removes three times as much
+    assert volume[1] == pytest.approx(3.0 * volume[0], rel=1e-9)
+    assert frame["removal_std_percent"].iloc[1] == pytest.approx(
+        frame["removal_std_percent"].iloc[0], rel=1e-9
+    )
+    assert frame["target_error_percent"].isna().all()  # no target given
+
+
 def test_the_pool_never_forks_a_process_that_runs_threads(tmp_path):
     # Python 3.12+ warns (DeprecationWarning) when a process with threads forks a worker,
     # which can deadlock it; the study's own threads (a progress bar, BLAS, Dask) are

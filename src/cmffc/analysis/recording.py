@@ -32,13 +32,23 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from cmffc.analysis.removal import RemovalMap
 from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
 from cmffc.sim.results import SimulationResult
 from cmffc.world.mesh import MeshSurface
 from cmffc.world.surfaces import Cylinder, Plane, Sphere, Surface
 
-__all__ = ["MODES", "Trace", "link_meshes", "record", "record_trace", "require_rerun"]
+__all__ = [
+    "DEPTH_COLOURS",
+    "MODES",
+    "Trace",
+    "depth_colours",
+    "link_meshes",
+    "record",
+    "record_trace",
+    "require_rerun",
+]
 
 #: The value ``plots/mode`` takes for each supervisor mode.
 MODES = {"approach": 0.0, "compliance": 1.0, "force": 2.0}
@@ -163,6 +173,7 @@ def record(
     force_scale: float = 0.01,
     name: str | None = None,
     planned: Sequence[np.ndarray] = (),
+    removal: RemovalMap | None = None,
 ) -> Path:
     """Write ``result`` as a rerun recording to ``path`` (a ``.rrd`` file); returns it.
 
@@ -175,12 +186,21 @@ def record(
         name: the recording's application id (default: the result's name).
         planned: a planned job's segments, each its waypoints [m] (n_k, 3), drawn as
             ``world/path/planned``.
+        removal: the depth removed, with its history (`RemovalMap.history`): drawn as
+            ``world/removal``, the part's sites coloured by depth, growing over time.
 
     Raises:
         ConfigError: rerun-sdk is not installed, or the file cannot be written.
     """
     return record_trace(
-        Trace.of(result), robot, surface, path, force_scale=force_scale, name=name, planned=planned
+        Trace.of(result),
+        robot,
+        surface,
+        path,
+        force_scale=force_scale,
+        name=name,
+        planned=planned,
+        removal=removal,
     )
 
 
@@ -193,6 +213,7 @@ def record_trace(
     force_scale: float = 0.01,
     name: str | None = None,
     planned: Sequence[np.ndarray] = (),
+    removal: RemovalMap | None = None,
 ) -> Path:
     """Write ``trace`` as a rerun recording to ``path``; as `record()`."""
     rr = require_rerun()
@@ -254,6 +275,8 @@ def record_trace(
         )
     _workpiece(rec, rr, surface)
     _series(rec, rr, times, trace)
+    if removal is not None:
+        _removal(rec, rr, removal)
     rec.flush()
     rec.disconnect()
     return out
@@ -314,6 +337,53 @@ def _series(rec: Any, rr: Any, times: list[Any], trace: Trace) -> None:
     if trace.mode is not None:
         modes = [MODES.get(str(m), math.nan) for m in trace.mode]
         rec.send_columns("plots/mode", times, rr.Scalars.columns(scalars=modes))
+
+
+#: The depth's colours, from none to the deepest (viridis's ends and middle), RGB.
+DEPTH_COLOURS = np.array(
+    [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]]
+)
+
+
+def depth_colours(depth: np.ndarray, top: float) -> np.ndarray:
+    """Colours (N, 3) uint8 for depths [m] from 0 to ``top`` (above it: the top colour)."""
+    r = np.clip(depth / top if top > 0 else np.zeros_like(depth), 0.0, 1.0)
+    x = r * (len(DEPTH_COLOURS) - 1)
+    i = np.minimum(x.astype(int), len(DEPTH_COLOURS) - 2)
+    f = (x - i)[:, None]
+    out: np.ndarray = ((1 - f) * DEPTH_COLOURS[i] + f * DEPTH_COLOURS[i + 1]).astype(np.uint8)
+    return out
+
+
+def _removal(rec: Any, rr: Any, removal: RemovalMap) -> None:
+    """The part's sites coloured by the depth removed so far, at each snapshot's time.
+
+    The colours span the region's final depths to their 99th percentile, as the map's.
+    """
+    sites = removal.sites
+    judged = removal.depth[sites.region] if np.any(sites.region) else removal.depth
+    top = float(np.percentile(judged, 99.0)) if judged.size else 0.0
+    steps = removal.history or ((math.nan, removal.depth),)
+    for time, depth in steps:
+        if math.isfinite(time):
+            rec.set_time("time", duration=time)
+        colours = depth_colours(depth, top)
+        if sites.faces is not None:
+            rec.log(
+                "world/removal",
+                rr.Mesh3D(
+                    vertex_positions=sites.points,
+                    triangle_indices=sites.faces,
+                    vertex_colors=colours,
+                ),
+                static=not math.isfinite(time),
+            )
+        else:
+            rec.log(
+                "world/removal",
+                rr.Points3D(sites.points, colors=colours, radii=0.5 * sites.spacing),
+                static=not math.isfinite(time),
+            )
 
 
 def _workpiece(rec: Any, rr: Any, surface: Surface) -> None:

@@ -270,6 +270,7 @@ class RemovalMap:
         track_volume: each of those samples' removed volume k_p·F·v̄_rel·Δt [m³], (K,).
         facing: the mean contact normal, (3,): the direction the map is seen from.
         target_depth: the process's target [m], or None.
+        history: the depth as it grew: (time [s], depth [m] (N,)) pairs, when asked for.
     """
 
     sites: Sites
@@ -278,6 +279,7 @@ class RemovalMap:
     track_volume: np.ndarray
     facing: np.ndarray
     target_depth: float | None
+    history: tuple[tuple[float, np.ndarray], ...] = ()
 
     def plot(self, title: str = "") -> Any:
         """The map in colour over the part, with the contact's track (a matplotlib figure)."""
@@ -408,6 +410,7 @@ def removal(
     process: Process,
     sites: Sites,
     source: str = "the log",
+    snapshots: int = 0,
 ) -> RemovalMap:
     """The depth the logged job removed at each site (see the module doc).
 
@@ -417,6 +420,8 @@ def removal(
         process: Preston's coefficient, the pad and its motion.
         sites: where the depth is computed.
         source: the log's name for messages.
+        snapshots: how many times to keep the depth as it grows (evenly over the log's
+            time; 0: none), for a recording.
 
     Raises:
         ConfigError: a log without the columns, or with times that do not increase.
@@ -432,7 +437,11 @@ def removal(
     track = np.empty((len(contact), 3))
     volumes = np.empty(len(contact))
     facing = np.zeros(3)
+    history: list[tuple[float, np.ndarray]] = []
+    marks = list(np.linspace(t[0], t[-1], snapshots + 1)[1:]) if snapshots > 0 else []
     for m, k in enumerate(contact):
+        while marks and t[k] > marks[0]:
+            history.append((float(marks.pop(0)), depth.copy()))
         x = position[k]
         n = surface.surface_normal(x)
         foot = x + surface.penetration(x) * n
@@ -447,7 +456,8 @@ def removal(
             )
         depth[near] += rate * dt[k]
         volumes[m] = float(rate @ sites.area[near]) * dt[k]
+    history += [(float(mark), depth.copy()) for mark in marks]
     if not np.linalg.norm(facing) > 0.0:
         facing = sites.normals.mean(axis=0)
     facing /= np.linalg.norm(facing)
-    return RemovalMap(sites, depth, track, volumes, facing, process.target_depth)
+    return RemovalMap(sites, depth, track, volumes, facing, process.target_depth, tuple(history))

@@ -225,13 +225,29 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             start, duration = _stroke_span(built)
             figure = plot_path(result, start, duration)
             save_figure(figure, tmp / f"{name}-path.png")
+    removed = None
+    if spec.process is not None:
+        from cmffc.cli.removal import write_removal
+
+        # from the CSV's own columns: `cmffc removal` on the CSV is this computation
+        removed = write_removal(
+            spec, built.plane, result.columns(), out, name, f"{name}.csv", 60 if args.rerun else 0
+        )
     if args.rerun:
         from cmffc.analysis.recording import record
         from cmffc.control.supervisor import JobSupervisor
 
         sup = built.supervisor
         planned = [s.points for s in sup.job.segments] if isinstance(sup, JobSupervisor) else []
-        written = record(result, built.robot, built.plane, args.rerun, name=name, planned=planned)
+        written = record(
+            result,
+            built.robot,
+            built.plane,
+            args.rerun,
+            name=name,
+            planned=planned,
+            removal=removed,
+        )
         print(f"wrote {written}")
     summary = summarise(result)
     for key, value in summary.as_dict().items():
@@ -274,11 +290,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
     figures = f"{out / (name + '.png')}" + (f", {out / (name + '-path.png')}" if spec.path else "")
     print(f"wrote {out / (name + '.csv')} and {figures}")
-    if spec.process is not None:
-        from cmffc.cli.removal import write_removal
+    if removed is not None:
+        from cmffc.cli.removal import say_removal
 
-        # from the CSV's own columns: `cmffc removal` on the CSV is this computation
-        write_removal(spec, built.plane, result.columns(), out, name, f"{name}.csv")
+        say_removal(removed, out, name)
     return 0
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from cmffc.exceptions import ConfigError
 from cmffc.outputs import staging
 
-__all__ = ["add_parser", "read_log", "write_even", "write_removal"]
+__all__ = ["add_parser", "read_log", "say_removal", "write_even", "write_removal"]
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
@@ -40,26 +40,37 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
 
 
 def write_removal(
-    spec: Any, surface: Any, columns: Mapping[str, np.ndarray], out: Path, name: str, source: str
+    spec: Any,
+    surface: Any,
+    columns: Mapping[str, np.ndarray],
+    out: Path,
+    name: str,
+    source: str,
+    snapshots: int = 0,
 ) -> Any:
-    """Compute the removal, write ``NAME_removal.npz`` and ``.png`` into ``out``, print it.
+    """Compute the removal and write ``NAME_removal.npz`` and ``.png`` into ``out``.
 
-    Returns the map, or None without ``[process]``.
+    Returns the map (with ``snapshots`` of its history, for a recording), or None
+    without ``[process]``; `say_removal` prints it.
     """
     from cmffc.analysis.plotting import save_figure
     from cmffc.scenario.removal import removal_of
 
-    result = removal_of(spec, surface, columns, source)
+    result = removal_of(spec, surface, columns, source, snapshots)
     if result is None:
         return None
     with staging(out) as tmp:
         result.to_npz(tmp / f"{name}_removal.npz")
         save_figure(result.plot(f"{name}: depth removed"), tmp / f"{name}_removal.png")
+    return result
+
+
+def say_removal(result: Any, out: Path, name: str) -> None:
+    """Print a removal map's summary keys and the files written."""
     for key, value in result.summary().rows():
         if value is not None:
             print(f"{key:24s} {value:.6g}")
     print(f"wrote {out / (name + '_removal.npz')} and {out / (name + '_removal.png')}")
-    return result
 
 
 def write_even(
@@ -170,7 +181,8 @@ def _cmd_removal(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"cmffc removal: {log} on {name}")
-    write_removal(spec, built.plane, columns, out, name, f"LOG {str(log)!r}")
+    result = write_removal(spec, built.plane, columns, out, name, f"LOG {str(log)!r}")
+    say_removal(result, out, name)
     return 0
 
 

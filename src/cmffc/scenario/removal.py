@@ -92,11 +92,13 @@ def removal_of(
     surface: Surface,
     columns: Mapping[str, np.ndarray],
     source: str = "the log",
+    snapshots: int = 0,
 ) -> RemovalMap | None:
     """The removal map of a logged run of ``scenario`` on ``surface``, or None.
 
     The log's columns (`cmffc.analysis.removal.LOG_COLUMNS`) are a force CSV's or a robot
-    session's. None without ``[process]``.
+    session's. None without ``[process]``. ``snapshots``: as
+    `cmffc.analysis.removal.removal`'s.
 
     Raises:
         ConfigError: a log without the columns removal needs, or with no sample in
@@ -133,5 +135,5 @@ def removal_of(
         facing = np.mean([surface.surface_normal(f) for f in feet[:: max(1, len(feet) // 200)]], 0)
         reach = biggest + process.orbit_eccentricity + 2.0 * spacing
         sites = grid_sites(surface, feet, facing, spacing, reach)
-    result = _removal(columns, surface, process, sites, source)
+    result = _removal(columns, surface, process, sites, source, snapshots)
     return replace(result, sites=result.sites.within(result.track, _band(scenario, process)))

@@ -54,6 +54,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cmffc.analysis.metrics import PathSummary, Summary
+from cmffc.analysis.removal import RemovalSummary
 from cmffc.exceptions import CmffcError, ConfigError
 from cmffc.scenario.schema import Scenario, load, set_dotted, validate
 
@@ -63,6 +64,7 @@ if TYPE_CHECKING:
 __all__ = [
     "METRICS",
     "PATH_METRICS",
+    "REMOVAL_METRICS",
     "Run",
     "SweepSpec",
     "dask_executor",
@@ -82,6 +84,9 @@ PATH_METRICS = tuple(
     f"stroke_{f.name}" if f.name in ("contact_losses", "samples") else f.name
     for f in fields(PathSummary)
 )
+#: The removal's metrics (`cmffc.analysis.removal.RemovalSummary`), columns of a study whose
+#: scenario has a ``[process]`` (NaN for a target that is not given).
+REMOVAL_METRICS = tuple(f.name for f in fields(RemovalSummary))
 _PR_SET_PDEATHSIG = 1  # Linux prctl option
 RESULTS = "results.parquet"
 TRACES = "traces.parquet"
@@ -273,6 +278,13 @@ def _task(run: Run, folder: str, traces: bool) -> dict[str, Any]:
         if built.scenario.path is not None:
             path = asdict(built.path_summary(result))
             row.update(zip(PATH_METRICS, path.values(), strict=True))
+        if built.scenario.process is not None:
+            from cmffc.scenario.removal import removal_of
+
+            removed = removal_of(built.scenario, built.plane, result.columns(), "the run")
+            if removed is not None:
+                for key, value in removed.summary().rows():
+                    row[key] = math.nan if value is None else value
     except CmffcError as e:
         return {**row, "status": "error", "error": _one_line(e)}
     except Exception as e:  # a bug: still a row, named as one, never the end of the study
@@ -322,7 +334,8 @@ def _frame(runs: list[Run], rows: Mapping[str, dict[str, Any]], keys: tuple[str,
         row["run"] = r.index
         ordered.append(row)
     stroke = [m for m in PATH_METRICS if any(m in rows[r.hash] for r in runs)]
-    columns = ["run", "hash", *keys, *METRICS, *stroke, "status", "error"]
+    removal = [m for m in REMOVAL_METRICS if any(m in rows[r.hash] for r in runs)]
+    columns = ["run", "hash", *keys, *METRICS, *stroke, *removal, "status", "error"]
     frame = pd.DataFrame(ordered, columns=columns)
     frame["contact_losses"] = frame["contact_losses"].astype("float64")
     return frame
