@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 
@@ -131,7 +132,7 @@ def test_the_part_is_coloured_by_the_depth_removed_growing_over_time(tmp_path):
     # the history grows to the final map
     np.testing.assert_array_equal(removed.history[-1][1], removed.depth)
     sums = [float(np.sum(d)) for _, d in removed.history]
-    assert all(b >= a for a, b in zip(sums, sums[1:], strict=False))
+    assert all(b >= a for a, b in itertools.pairwise(sums))
     rrd = record(result, built.robot, built.plane, tmp_path / "r.rrd", removal=removed)
     found = columns(rrd, "/world/removal")
     times = found["time"]
