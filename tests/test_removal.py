@@ -382,3 +382,24 @@ def test_an_even_feed_evens_the_removal_of_the_shipped_cad_job(tmp_path, capsys)
     # measured: 87 % -> 57 %; the mean depth kept (the target is the uniform feed's mean)
     assert std_after < 0.8 * std_before
     assert mean_after == pytest.approx(mean_before, rel=0.1)
+
+
+def test_a_height_field_s_grid_lies_on_it_with_its_normals():
+    from cmffc.scenario import load
+
+    spec, folder = load(
+        Path(__file__).parents[1] / "examples" / "heightfield" / "polish-heightfield-ur5.toml"
+    )
+    built = build(spec, folder)
+    part = built.plane
+    start = part.point
+    feet = np.array([start, start + 0.05 * np.array([1.0, 0.0, 0.0])])
+    sites = grid_sites(part, feet, part.normal, 0.002, 0.01)
+    assert len(sites.points) > 100
+    depth = np.array([part.penetration(x) for x in sites.points])
+    assert np.max(np.abs(depth)) < 1e-9
+    normals = np.array([part.surface_normal(x) for x in sites.points])
+    np.testing.assert_allclose(sites.normals, normals, atol=1e-9)
+    # each cell's area over the cosine of the slope: at least the cell, never 5 times it
+    assert np.all(sites.area >= 0.002**2 * (1 - 1e-12))
+    assert np.all(sites.area <= 5 * 0.002**2)
