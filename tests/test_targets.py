@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cmffc import ConfigError
-from cmffc.drivers.rsi.targets import LineTargets, UdpTargets, parse_target
+from cmffc.drivers.targets import LineTargets, UdpTargets, parse_target
 from cmffc.scenario import build
 from cmffc.scenario import cases as paper
 

@@ -99,7 +99,11 @@ MOVED: dict[str, dict[str, str]] = {
         "parse_address",
     ),
     "cmffc.rsi.targets": _same(
-        "cmffc.drivers.rsi.targets", "LineTargets Target TargetSource UdpTargets parse_target"
+        "cmffc.drivers.targets", "LineTargets Target TargetSource UdpTargets parse_target"
+    ),
+    # what every driver shares sits beside drivers/cycle.py, not inside drivers/rsi/
+    "cmffc.drivers.rsi.targets": _same(
+        "cmffc.drivers.targets", "LineTargets Target TargetSource UdpTargets parse_target"
     ),
     "cmffc.sensor": {
         **_same("cmffc.world.sensor", "GRAVITY Mount SimulatedSensor ToolLoad"),

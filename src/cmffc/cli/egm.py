@@ -222,7 +222,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     egm.add_argument(
         "--targets",
         help="a stream of runtime targets, one JSON object per line: 'stdin' or "
-        "'udp:HOST:PORT' (see cmffc.drivers.rsi.targets)",
+        "'udp:HOST:PORT' (see cmffc.drivers.targets)",
     )
     session_options(egm)
     egm.set_defaults(func=_cmd_egm)

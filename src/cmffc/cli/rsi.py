@@ -411,7 +411,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "--targets",
         help="a stream of runtime targets, one JSON object per line: 'stdin' or "
         "'udp:HOST:PORT' (keys t, pose | position [+ rotation], force | "
-        "wrench; see cmffc.drivers.rsi.targets)",
+        "wrench; see cmffc.drivers.targets)",
     )
     rsi.add_argument(
         "--record-static",

@@ -129,7 +129,7 @@ def input_stage(built: Any, cycle: float, option: str = "--compensate") -> Any:
 
 def target_stream(text: str | None) -> Any:
     """The ``--targets`` stream: 'stdin' or 'udp:HOST:PORT'; None without the option."""
-    from cmffc.drivers.rsi.targets import LineTargets, UdpTargets  # the shared target streams
+    from cmffc.drivers.targets import LineTargets, UdpTargets
     from cmffc.drivers.udp import parse_address
 
     if text is None:

@@ -203,7 +203,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     ur.add_argument(
         "--targets",
         help="a stream of runtime targets, one JSON object per line: 'stdin' or "
-        "'udp:HOST:PORT' (see cmffc.drivers.rsi.targets)",
+        "'udp:HOST:PORT' (see cmffc.drivers.targets)",
     )
     ur.add_argument(
         "--lockstep",

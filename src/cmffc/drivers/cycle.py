@@ -212,7 +212,7 @@ class SessionReport:
 
 
 class TargetFeed(Protocol):
-    """Where runtime targets come from (`cmffc.drivers.rsi.targets`): ``due`` never blocks."""
+    """Where runtime targets come from (`cmffc.drivers.targets`): ``due`` never blocks."""
 
     rejected: int
     last_error: str

@@ -26,11 +26,11 @@ import struct
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from cmffc.control.input_stage import Compensation
-from cmffc.drivers.rsi.protocol import RobotPacket
 from cmffc.exceptions import ConfigError
 
 __all__ = [
@@ -130,7 +130,7 @@ class NetFtForce:
         finally:
             self.sock.close()
 
-    def read(self, packet: RobotPacket, pose: np.ndarray) -> np.ndarray | None:
+    def read(self, packet: Any, pose: np.ndarray) -> np.ndarray | None:
         """The newest healthy reading, compensated, in the base frame; None if stale."""
         del packet
         while True:

@@ -56,7 +56,7 @@ class RsiCycle(RobotCycle):
         force: where the force reading comes from.
         normal: the outward normal (base frame) to log the contact force along, read at
             each cycle; None logs the force magnitude.
-        targets: a stream of runtime targets (`cmffc.drivers.rsi.targets`); None: no
+        targets: a stream of runtime targets (`cmffc.drivers.targets`); None: no
             stream.
         target_sink: what takes the targets (``Built.target_sink``); required with
             ``targets``.
