@@ -823,10 +823,28 @@ def test_a_robot_session_s_log_gives_simulate_s_removal_map(tmp_path):
         "absolute",
         7.5,
         extra=("--max-correction-mm", "250"),  # the 0.2-m stroke: past RSI's default 50 mm
+        client_extra=("--mcap", str(tmp_path / "session.mcap")),
     )
     assert emulator.returncode == 0, emulator.stdout + emulator.stderr
     assert code == 0, out
     session = read_log(tmp_path / "c" / "rsi-client.csv")
+    # the session's MCAP log: a message of each kind per cycle, read by mcap's own reader
+    pytest.importorskip("mcap_ros2")
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with (tmp_path / "session.mcap").open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        wrenches = [
+            d.wrench.force
+            for _, channel, _, d in reader.iter_decoded_messages()
+            if channel.topic == "/cmffc/contact_wrench"
+        ]
+    assert len(wrenches) == len(session["t"])
+    n = loads(text).object.direction  # the plane's normal is -direction
+    n = -np.asarray(n) / np.linalg.norm(n)
+    along = np.array([w.x * n[0] + w.y * n[1] + w.z * n[2] for w in wrenches])
+    np.testing.assert_allclose(along, np.nan_to_num(session["contact_force"]), atol=1e-9)
     spec = loads(text)
     built = build(spec)
     simulated = built.run().columns()

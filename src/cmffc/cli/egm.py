@@ -103,7 +103,7 @@ def _cmd_egm(args: argparse.Namespace) -> int:
         robot=robot,
     )
     report = run_session("egm", client, args, "egm-client.csv", lambda: logic.report, cycle)
-    write_recording(args.rerun, built, report, "egm-session")
+    write_recording(args.rerun, built, report, "egm-session", args.mcap)
     return 0 if report.heard else 1
 
 

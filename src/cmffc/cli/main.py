@@ -233,6 +233,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         removed = write_removal(
             spec, built.plane, result.columns(), out, name, f"{name}.csv", 60 if args.rerun else 0
         )
+    if args.mcap:
+        from cmffc.analysis.mcap_log import write_mcap
+
+        print(f"wrote {write_mcap(result, built.robot, args.mcap, built.plane.surface_normal)}")
     if args.rerun:
         from cmffc.analysis.recording import record
         from cmffc.control.supervisor import JobSupervisor
@@ -655,6 +659,11 @@ def _build_parser() -> argparse.ArgumentParser:
     _plant_option(simu, default=None)
     simu.add_argument(
         "--rerun", metavar="FILE.rrd", help="also write a 3-D recording (cmffc[viz]; rerun FILE)"
+    )
+    simu.add_argument(
+        "--mcap",
+        metavar="FILE.mcap",
+        help="also write the run as ROS 2 messages in MCAP (cmffc[mcap]; foxglove, rosbag2)",
     )
     simu.set_defaults(func=_cmd_simulate)
 

@@ -154,7 +154,7 @@ def _cmd_rsi(args: argparse.Namespace) -> int:
             f"  recorded {recorder.count} readings at standstill into {args.record_static}; "
             f"next: cmffc identify-tool {args.record_static}"
         )
-    write_recording(args.rerun, built, report, "rsi-session")
+    write_recording(args.rerun, built, report, "rsi-session", args.mcap)
     return 0 if report.heard else 1
 
 

@@ -294,14 +294,11 @@ def session_journal(
     return Journal(Path(out) / name, SESSION_COLUMNS, seconds, count, row)
 
 
-def write_recording(path: str | None, built: Any, report: Any, name: str) -> None:
-    """The session as a rerun recording at ``path`` (``--rerun``), if given."""
-    if not path:
-        return
-    from cmffc.analysis.recording import Trace, record_trace
+def _trace(report: Any, name: str) -> Any:
+    from cmffc.analysis.recording import Trace
 
     k = min(report.cycles, report.t.size)
-    trace = Trace(
+    return Trace(
         name,
         report.t[:k],
         report.q[:k],
@@ -312,7 +309,29 @@ def write_recording(path: str | None, built: Any, report: Any, name: str) -> Non
         report.damping[:k],
         report.mode[:k],
     )
-    print(f"wrote {record_trace(trace, built.robot, built.plane, path)}")
+
+
+def write_recording(
+    path: str | None, built: Any, report: Any, name: str, mcap: str | None = None
+) -> None:
+    """The session as a rerun recording at ``path`` (``--rerun``) and as MCAP at ``mcap``."""
+    if path:
+        from cmffc.analysis.recording import record_trace
+
+        print(f"wrote {record_trace(_trace(report, name), built.robot, built.plane, path)}")
+    if mcap:
+        from cmffc.analysis.mcap_log import write_trace_mcap
+
+        k = min(report.cycles, report.t.size)
+        written = write_trace_mcap(
+            _trace(report, name),
+            built.robot,
+            mcap,
+            built.plane.surface_normal,
+            report.command_position[:k],
+            report.status[:k],
+        )
+        print(f"wrote {written}")
 
 
 def warn_first_impact(built: Any, command: str) -> None:
@@ -422,6 +441,11 @@ def session_options(p: argparse.ArgumentParser) -> None:
         "--rerun",
         metavar="FILE.rrd",
         help="also write the session as a 3-D recording (cmffc[viz]; open with rerun FILE)",
+    )
+    p.add_argument(
+        "--mcap",
+        metavar="FILE.mcap",
+        help="also write the session as ROS 2 messages in MCAP (cmffc[mcap]; foxglove, rosbag2)",
     )
     p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the robot")
     p.add_argument(

@@ -102,7 +102,7 @@ def _cmd_ur(args: argparse.Namespace) -> int:
         lambda: session.cycle.report if session.cycle else None,
         cycle,
     )
-    write_recording(args.rerun, built, report, "ur-session")
+    write_recording(args.rerun, built, report, "ur-session", args.mcap)
     return 0 if report.heard else 1
 
 
