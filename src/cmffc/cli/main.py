@@ -771,11 +771,12 @@ def _build_parser() -> argparse.ArgumentParser:
     repro.add_argument("--force", action="store_true", help="write into a non-empty directory")
     repro.set_defaults(func=_cmd_reproduce)
 
-    from cmffc.cli import egm, rsi, ur
+    from cmffc.cli import egm, ros2, rsi, ur
 
     rsi.add_parsers(sub)
     egm.add_parsers(sub)
     ur.add_parsers(sub)
+    ros2.add_parsers(sub)
     return parser
 
 

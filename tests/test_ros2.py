@@ -1,0 +1,255 @@
+"""ROS 2 (cmffc[ros2]): the node against the emulated arm and against a node of the tests'.
+
+Each test runs its processes on a ROS domain of its own (``ROS_DOMAIN_ID``), on
+loopback only, so that tests running side by side do not hear each other.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="ROS 2 tests need cmffc[ros2] (Python 3.11)")
+
+
+CLI = [sys.executable, "-m", "cmffc.cli"]
+
+
+@pytest.fixture
+def domain(monkeypatch):
+    """A ROS domain of this test's own, on loopback, for it and the processes it starts."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    number = 1 + (int(worker or 0) * 37 + random.randrange(37)) % 100
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(number))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return number
+
+
+def simulated(case: str, rate: float, duration: float) -> np.ndarray:
+    from cmffc.cli.session import with_dt
+    from cmffc.scenario import build
+    from cmffc.scenario.cases import scenario
+
+    spec = with_dt(scenario(case), 1.0 / rate)
+    sim = spec.simulation.model_copy(
+        update={"servo_substeps": round(1.0 / rate / 0.001), "duration": duration}
+    )
+    return build(spec.model_copy(update={"simulation": sim})).run().contact_force
+
+
+def run_pair(tmp_path, case: str, rate: float, duration: float, *extra: str):
+    """``cmffc ros2`` and ``cmffc emulate-ros2`` in lock-step, in two processes."""
+    client = subprocess.Popen(
+        [*CLI, "ros2", case, "--rate", str(rate), "--lockstep", "--out", str(tmp_path / "c"),
+         "--stop-after", "2", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    emulator = subprocess.run(
+        [*CLI, "emulate-ros2", "--scenario", case, "--rate", str(rate), "--lockstep",
+         "--duration", str(duration), "--out", str(tmp_path / "e"), "--wait", "120", *extra],
+        capture_output=True, text=True, timeout=duration * 60 + 180,
+    )  # fmt: skip
+    out, _ = client.communicate(timeout=180)
+    data = np.genfromtxt(tmp_path / "e" / "ros2-emulator.csv", delimiter=",", names=True)
+    return emulator, client.returncode, out, data
+
+
+def test_a_lock_step_press_over_ros_2_reproduces_the_simulator(tmp_path, domain):
+    emulator, code, out, data = run_pair(tmp_path, "cmffc-critical", 250.0, 2.5)
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    assert "late 0," in emulator.stdout
+    reference = simulated("cmffc-critical", 250.0, 2.5)
+    assert data["contact_force"].size == reference.size
+    # doubles travel as they are: the IK to 1e-12 is all that differs
+    assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
+    assert reference.max() > 0.5
+    client = np.genfromtxt(tmp_path / "c" / "ros2-client.csv", delimiter=",", names=True)
+    assert client["t"].size == reference.size  # every state was a cycle
+
+
+@pytest.mark.slow  # the slower tier: the sphere job over ROS 2, 7.5 s in lock-step
+def test_the_sphere_job_over_ros_2_meets_the_polishing_targets(tmp_path, domain):
+    emulator, code, out, data = run_pair(
+        tmp_path, "polish-sphere-ur5", 250.0, 7.5, "--command-type", "trajectory"
+    )
+    assert emulator.returncode == 0, emulator.stdout + emulator.stderr
+    assert code == 0, out
+    t, force = data["t"], data["contact_force"]
+    stroke = (t >= 3.0) & (t <= 7.0)
+    assert np.sqrt(np.mean((force[stroke] - 10.0) ** 2)) <= 0.03 * 10.0
+    assert force[(t >= 2.5)].min() > 0.0  # no contact loss once pressing
+
+
+# -- a robot node written here, from the ROS 2 and ros2_control documentation ----------
+
+
+class PlayedArm:
+    """A ros2_control arm as its broadcasters and forward controller behave.
+
+    A ``joint_state_broadcaster`` publishes ``sensor_msgs/JointState`` at the controller
+    manager's rate; a ``force_torque_sensor_broadcaster`` publishes
+    ``geometry_msgs/WrenchStamped``; a ``forward_position_controller`` takes
+    ``std_msgs/Float64MultiArray`` on ``/forward_position_controller/commands``, one
+    position per joint in its configured order, and the hardware reaches it by the next
+    read. The wrench is a spring pressing back along ``normal``: ``stiffness`` times the
+    tool point's depth into a wall (``depth(q)`` [m], 0 in front of it).
+    """
+
+    def __init__(self, names, q0, depth, normal, stiffness, rate, states=None):
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("played_arm", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.names, self.q = list(names), np.array(q0, dtype=float)
+        self.depth, self.normal, self.stiffness = depth, np.asarray(normal, float), stiffness
+        self.rate, self.limit = rate, states
+        self.state_pub = self.node.create_publisher(JointState, "/joint_states", 10)
+        self.wrench_pub = self.node.create_publisher(WrenchStamped, "/ft_sensor/wrench", 10)
+        self.node.create_subscription(
+            Float64MultiArray, "/forward_position_controller/commands", self._command, 10
+        )
+        self.forces: list[float] = []
+        self.commands = 0
+        self.sent = 0
+        self.JointState, self.WrenchStamped = JointState, WrenchStamped
+
+    def _command(self, message):
+        self.q = np.asarray(message.data, dtype=float)
+        self.commands += 1
+
+    def publish(self, t):
+        sec, nanosec = divmod(round(t * 1e9), 1_000_000_000)
+        force = self.stiffness * max(0.0, self.depth(self.q))
+        self.forces.append(force)
+        wrench = self.WrenchStamped()
+        wrench.header.stamp.sec, wrench.header.stamp.nanosec = sec, nanosec
+        wrench.header.frame_id = "base"
+        f = force * self.normal
+        wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = map(float, f)
+        self.wrench_pub.publish(wrench)
+        state = self.JointState()
+        state.header.stamp.sec, state.header.stamp.nanosec = sec, nanosec
+        state.name = self.names
+        state.position = [float(v) for v in self.q]
+        self.state_pub.publish(state)
+        self.sent += 1
+
+    def play(self, duration, until=lambda arm: False):
+        """Publish at ``rate`` on its own clock; each command answers the last state."""
+        k = 0
+        while self.node.count_subscribers("/joint_states") == 0:
+            self.executor.spin_once(timeout_sec=0.05)
+        while k * (1.0 / self.rate) < duration and not until(self):
+            if self.limit is not None and k >= self.limit:
+                break
+            before = self.commands
+            self.publish(k / self.rate)
+            give_up = time.monotonic() + 5.0
+            while self.commands == before and time.monotonic() < give_up:
+                self.executor.spin_once(timeout_sec=0.001)
+            k += 1
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _arm_for(case: str):
+    from cmffc.scenario import build
+    from cmffc.scenario.cases import scenario
+
+    built = build(scenario(case))
+    robot = built.robot
+    names = [robot.model.names[j] for j in range(1, robot.model.njoints)]
+    return built, names
+
+
+def test_a_node_written_from_the_ros_docs_is_pressed_to_the_desired_force(tmp_path, domain):
+    built, names = _arm_for("cmffc-critical")
+    robot = built.robot
+    wall = robot.pose(built.q0)[0, 3] + 0.02  # the scenario's object: 20 mm along base +x
+    client = subprocess.Popen(
+        [*CLI, "ros2", "cmffc-critical", "--rate", "100", "--lockstep", "--stop-after", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    arm = PlayedArm(
+        names, built.q0, lambda q: robot.pose(q)[0, 3] - wall, [-1.0, 0.0, 0.0], 1e3, 100.0
+    )
+    try:
+        arm.play(5.0)
+    finally:
+        arm.close()
+    out, _ = client.communicate(timeout=120)
+    assert client.returncode == 0, out
+    forces = np.array(arm.forces)
+    assert forces.max() > 0.5  # it touched
+    assert np.mean(forces[-50:]) == pytest.approx(1.0, rel=0.02)  # Fd of cmffc-critical
+
+
+def test_a_node_that_stops_publishing_joint_states_ends_the_session(tmp_path, domain):
+    built, names = _arm_for("cmffc-critical")
+    client = subprocess.Popen(
+        [*CLI, "ros2", "cmffc-critical", "--rate", "100", "--stop-after", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    arm = PlayedArm(names, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 100.0, states=30)
+    try:
+        arm.play(5.0)
+    finally:
+        arm.close()
+    out, _ = client.communicate(timeout=120)
+    assert "the joint states stopped" in out, out
+    assert "3 cycles of 10 ms" in out
+    assert "cycles 30," in out  # every state it got was a cycle, none after
+
+
+def test_a_second_command_publisher_is_reported_and_ends_the_session(tmp_path, domain):
+    from std_msgs.msg import Float64MultiArray
+
+    built, names = _arm_for("cmffc-critical")
+    client = subprocess.Popen(
+        [*CLI, "ros2", "cmffc-critical", "--rate", "100", "--lockstep", "--stop-after", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    arm = PlayedArm(names, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 100.0)
+    arm.node.create_publisher(Float64MultiArray, "/forward_position_controller/commands", 10)
+    try:
+        arm.play(5.0, until=lambda a: client.poll() is not None)
+    finally:
+        arm.close()
+    out, _ = client.communicate(timeout=120)
+    assert "another node publishes on /forward_position_controller/commands" in out, out
+
+
+def test_joint_states_without_the_model_s_joints_are_refused(tmp_path, domain):
+    built, names = _arm_for("cmffc-critical")
+    client = subprocess.Popen(
+        [*CLI, "ros2", "cmffc-critical", "--rate", "100", "--lockstep", "--stop-after", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    renamed = [f"joint_{i}" for i in range(len(names))]
+    arm = PlayedArm(renamed, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 100.0, states=5)
+    done = threading.Event()
+    try:
+        arm.play(2.0, until=lambda a: client.poll() is not None or done.is_set())
+    finally:
+        arm.close()
+    out, _ = client.communicate(timeout=120)
+    assert client.returncode == 2, out
+    assert "without the model's" in out
+    assert names[0] in out
