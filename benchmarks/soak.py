@@ -3,6 +3,7 @@
     python benchmarks/soak.py --interface rsi --cycle 4 --minutes 10 --realtime
     python benchmarks/soak.py --interface egm --cycle 4 --minutes 10 --realtime --busy
     python benchmarks/soak.py --interface egm --cycle 4 --minutes 10 --realtime --echo
+    python benchmarks/soak.py --interface ros2 --cycle 2 --minutes 10 --realtime [--echo]
 
 Starts the client (``cmffc rsi`` or ``cmffc egm``) and the emulated robot
 (``cmffc emulate-rsi``/``emulate-egm``) as separate processes, each on its own core, for
@@ -15,8 +16,11 @@ with a fixed, well-formed answer (the start pose) and does nothing else, under t
 ``--realtime`` settings (for UR, an RTDE session of cmffc's whose cycle decodes the
 package and answers the counter and the start pose). Its response times and late answers
 are the floor of the machine and the emulator (kernel, scheduler, Python's socket calls):
-how far the driver is from it is the driver's part. ``--busy`` keeps both cores busy
-with one spinning process each (normal priority) during the soak. Not a test.
+how far the driver is from it is the driver's part. For ROS 2 the echo is a bare rclpy
+node that answers each joint state with its positions on the command topic; the emulator
+then prints the DDS round trip (state published -> command received) percentiles.
+``--busy`` keeps both cores busy with one spinning process each (normal priority) during
+the soak. Not a test.
 """
 
 from __future__ import annotations
@@ -161,7 +165,7 @@ def ur_echo(cycle_ms: int, realtime: bool, cpu: int, spin: float | None) -> None
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--interface", choices=["rsi", "egm", "ur"], default="rsi")
+    parser.add_argument("--interface", choices=["rsi", "egm", "ur", "ros2"], default="rsi")
     parser.add_argument("--cycle", type=int, default=4, help="cycle [ms]")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--realtime", action="store_true", help="both sides with --realtime")
@@ -180,6 +184,8 @@ def main() -> None:
     if args.echo_server:
         if args.interface == "ur":
             ur_echo(args.cycle, args.realtime, 1, args.spin)
+        elif args.interface == "ros2":
+            ros2_echo(args.realtime, 1)
         else:
             echo(args.interface, args.port, seconds, args.realtime, 1)
         return
@@ -198,6 +204,8 @@ def main() -> None:
             )
             if args.interface == "ur":
                 robot, first, out = _ur_soak(args, scenario, seconds, rt)
+            elif args.interface == "ros2":
+                robot, first, out = _ros2_soak(args, scenario, seconds, rt)
             else:
                 robot, first, out = _udp_soak(args, scenario, seconds, rt)
     finally:
@@ -237,6 +245,71 @@ def _ur_soak(
     out, _ = client.communicate(timeout=120)
     done = subprocess.CompletedProcess(robot.args, robot.returncode, ready + robot_out, robot_err)
     return done, "", out
+
+
+def ros2_echo(realtime: bool, cpu: int) -> None:
+    """A bare rclpy node: each joint state's positions straight back as the command."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from cmffc.cli.session import pin_cpu
+    from cmffc.drivers.realtime import enter_realtime
+
+    if realtime:
+        for warning in enter_realtime(cpu):
+            print(f"echo: warning: {warning}", flush=True)
+    else:
+        pin_cpu(cpu)
+    rclpy.init()
+    node = rclpy.create_node("echo")
+    pub = node.create_publisher(Float64MultiArray, "/forward_position_controller/commands", 10)
+    heard = [0.0]
+
+    def answer(message: JointState) -> None:
+        out = Float64MultiArray()
+        out.data = list(message.position)
+        pub.publish(out)
+        heard[0] = time.perf_counter()
+
+    node.create_subscription(JointState, "/joint_states", answer, 10)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    start = time.perf_counter()
+    while True:
+        executor.spin_once(timeout_sec=0.01)
+        now = time.perf_counter()
+        if (heard[0] and now - heard[0] > 2.0) or (not heard[0] and now - start > 120.0):
+            break
+    print("echo: done", flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def _ros2_soak(
+    args: argparse.Namespace, scenario: Path, seconds: float, rt: list[str]
+) -> tuple[subprocess.CompletedProcess[str], str, str]:
+    """The ROS 2 soak: ``cmffc ros2`` (or the echo) and ``cmffc emulate-ros2`` over DDS."""
+    import os
+    import random
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randrange(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")  # fmt: skip
+    rate = str(round(1000 / args.cycle))
+    if args.echo:
+        client_cmd = [sys.executable, __file__, "--echo-server", "--interface", "ros2", *rt]
+    else:
+        client_cmd = [*CLI, "ros2", str(scenario), "--rate", rate, "--cpu", "1",
+                      "--stop-after", "2", *rt]  # fmt: skip
+    client = subprocess.Popen(client_cmd, stdout=subprocess.PIPE, text=True, env=env)
+    robot = subprocess.run(
+        [*CLI, "emulate-ros2", "--scenario", str(scenario), "--rate", rate, "--duration",
+         str(seconds), "--cpu", "0", "--wait", "120", *rt],
+        capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    out, _ = client.communicate(timeout=120)
+    return robot, "", out
 
 
 def _udp_soak(
@@ -298,11 +371,8 @@ def _print(
     args: argparse.Namespace, robot: subprocess.CompletedProcess[str], first: str, out: str
 ) -> None:
     late = re.search(r"cycles (\d+), late (\d+)", robot.stdout)
-    what = (
-        ("bare RTDE echo" if args.interface == "ur" else "bare UDP echo")
-        if args.echo
-        else f"cmffc {args.interface}"
-    )
+    bare = {"ur": "bare RTDE echo", "ros2": "bare rclpy echo"}
+    what = bare.get(args.interface, "bare UDP echo") if args.echo else f"cmffc {args.interface}"
     print(
         f"{args.interface.upper()} soak: {what}, {args.cycle} ms cycle, {args.minutes:g} min"
         + (f", {args.mode} corrections" if args.interface == "rsi" else "")

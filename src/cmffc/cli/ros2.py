@@ -114,6 +114,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     lines = [
         f"cmffc emulate-ros2: {report.stopped}",
         f"  cycles {report.cycles}, late {report.late}, overruns {report.overruns}",
+        f"  {report.round_trip_summary()}",
     ]
     print("\n".join(lines), flush=True)
     if args.out:

@@ -87,6 +87,20 @@ class Ros2EmulatorReport:
     force: np.ndarray = field(default_factory=lambda: np.zeros(0))
     position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     answered: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    #: per answered cycle: from the state's publication to its command's arrival [µs]
+    round_trip: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def round_trip_summary(self) -> str:
+        """The DDS round trip's median and tails, or that there was none to measure."""
+        values = self.round_trip[np.isfinite(self.round_trip)]
+        if values.size == 0:
+            return "round trip: none measured"
+        p50, p99, p999 = np.percentile(values, [50, 99, 99.9])
+        return (
+            f"round trip (state published -> command received): median {p50:.0f} us, "
+            f"p99 {p99:.0f} us, p99.9 {p999:.0f} us, max {values.max():.0f} us over "
+            f"{values.size} cycles"
+        )
 
     #: the columns of the emulator's log (``ros2-emulator.csv``)
     COLUMNS = ("t", "contact_force", "actual_x", "actual_y", "actual_z", "answered")
@@ -174,6 +188,7 @@ class Ros2Emulator:
         cycles = len(log.t)
         report.cycles, report.t, report.position = cycles, log.t, log.position
         report.force, report.answered = log.contact_force, session.answered[:cycles]
+        report.round_trip = session.round_trip[:cycles]
         report.stopped = str(log.meta.get("stopped", f"duration of {st.duration:g} s reached"))
         return report
 
@@ -212,6 +227,8 @@ class _Session:
             else CommandDifferences(st.cycle, e.q0)
         )
         self.answered = np.zeros(round(st.duration / st.cycle) + 1, dtype=bool)
+        self.round_trip = np.full(self.answered.size, np.nan)
+        self._arrived = math.nan
         self.k = 0
         self.next_time = time.perf_counter()
         self.frame = "base" if e.sensor is None else topics.sensor_frame
@@ -220,6 +237,7 @@ class _Session:
         data = np.asarray(message.data, dtype=float)
         if data.shape == (len(self.emulator.names),) and np.all(np.isfinite(data)):
             self.commands.append(data)  # the controller's joint order is the model's here
+            self._arrived = time.perf_counter()
 
     def _on_trajectory(self, message: Any) -> None:
         if not message.points:
@@ -231,6 +249,7 @@ class _Session:
         q = np.asarray(message.points[0].positions, dtype=float)[self._order[1]]
         if np.all(np.isfinite(q)):
             self.commands.append(q)
+            self._arrived = time.perf_counter()
 
     def wait_for_controller(self) -> None:
         """Wait until the controller's node listens to the states and commands the arm."""
@@ -283,6 +302,7 @@ class _Session:
         e, report, k, st = self.emulator, self.report, self.k, self.emulator.settings
         wrench = sample.wrench if sample.wrench is not None else np.zeros(6)
         self._publish(sample.t, sample.q, wrench)
+        sent = time.perf_counter()
         if st.lockstep:
             deadline = time.perf_counter() + st.lockstep_wait
             while not self.commands and time.perf_counter() < deadline:
@@ -302,6 +322,8 @@ class _Session:
             self.commands.clear()
             if k < self.answered.size:
                 self.answered[k] = True
+                if self._arrived >= sent:  # this state's answer, not a late one's
+                    self.round_trip[k] = (self._arrived - sent) * 1e6
         else:
             report.late += 1
         self.k = k + 1
