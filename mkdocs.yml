@@ -44,6 +44,7 @@ nav:
   - KUKA RSI on a real robot: rsi.md
   - ABB EGM on a real robot: egm.md
   - Universal Robots over RTDE: ur.md
+  - Any arm on ROS 2: ros2.md
   - Two plants, cmffc's and MuJoCo's: plants.md
   - Both plants on the whole grid: plants-grid.md
   - 3-D recordings with rerun: recordings.md

@@ -148,7 +148,7 @@ class PlayedArm:
         self.state_pub.publish(state)
         self.sent += 1
 
-    def play(self, duration, until=lambda arm: False):
+    def play(self, duration, until=lambda arm: False, each=lambda arm, k: None):
         """Publish at ``rate`` on its own clock; each command answers the last state."""
         k = 0
         while self.node.count_subscribers("/joint_states") == 0:
@@ -156,6 +156,7 @@ class PlayedArm:
         while k * (1.0 / self.rate) < duration and not until(self):
             if self.limit is not None and k >= self.limit:
                 break
+            each(self, k)
             before = self.commands
             self.publish(k / self.rate)
             give_up = time.monotonic() + 5.0
@@ -199,6 +200,51 @@ def test_a_node_written_from_the_ros_docs_is_pressed_to_the_desired_force(tmp_pa
     forces = np.array(arm.forces)
     assert forces.max() > 0.5  # it touched
     assert np.mean(forces[-50:]) == pytest.approx(1.0, rel=0.02)  # Fd of cmffc-critical
+
+
+def test_the_node_says_what_it_does_and_takes_targets_on_its_own_topics(tmp_path, domain):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import WrenchStamped
+
+    built, names = _arm_for("cmffc-critical")
+    robot = built.robot
+    wall = robot.pose(built.q0)[0, 3] + 0.02
+    client = subprocess.Popen(
+        [*CLI, "ros2", "cmffc-critical", "--rate", "100", "--lockstep", "--stop-after", "1",
+         "--targets", "ros"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    arm = PlayedArm(
+        names, built.q0, lambda q: robot.pose(q)[0, 3] - wall, [-1.0, 0.0, 0.0], 1e3, 100.0
+    )
+    statuses, used = [], []
+    arm.node.create_subscription(DiagnosticStatus, "/cmffc/status", statuses.append, 10)
+    arm.node.create_subscription(
+        WrenchStamped, "/cmffc/contact_wrench", lambda m: used.append(m.wrench.force.x), 10
+    )
+    target = arm.node.create_publisher(WrenchStamped, "/cmffc/target_wrench", 10)
+
+    def at(arm, k):
+        if k == 400:  # 4 s in, the force settled at 1 N: ask for 1.5 N along the normal
+            message = WrenchStamped()
+            message.header.frame_id = "base"
+            message.wrench.force.x = -1.5
+            target.publish(message)
+
+    try:
+        arm.play(8.0, each=at)
+    finally:
+        arm.close()
+    out, _ = client.communicate(timeout=120)
+    assert client.returncode == 0, out
+    assert "targets applied 1, rejected 0" in out, out
+    forces = np.array(arm.forces)
+    assert np.mean(forces[350:400]) == pytest.approx(1.0, rel=0.02)
+    assert np.mean(forces[-50:]) == pytest.approx(1.5, rel=0.02)
+    modes = {s.message for s in statuses}
+    assert {"approach", "force"} <= modes
+    # the wrench the controller used is the arm's, along -x
+    assert min(used) == pytest.approx(-max(arm.forces), rel=1e-9)
 
 
 def test_a_node_that_stops_publishing_joint_states_ends_the_session(tmp_path, domain):

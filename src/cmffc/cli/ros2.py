@@ -41,12 +41,13 @@ def _topics(args: argparse.Namespace, force_sign: float = 1.0) -> Any:
         command_type=args.command_type,
         command_joints=joints,
         sensor_frame=args.sensor_frame,
+        tool_frame=args.tool_frame,
         force_sign=force_sign,
     )
 
 
 def _cmd_ros2(args: argparse.Namespace) -> int:
-    from cmffc.drivers.ros2.client import Ros2Cycle, Ros2Session, require_rclpy
+    from cmffc.drivers.ros2.client import Ros2Cycle, Ros2Session, RosTargets, require_rclpy
 
     require_rclpy()
     if args.robot:
@@ -57,14 +58,15 @@ def _cmd_ros2(args: argparse.Namespace) -> int:
     cycle = 1.0 / rate
     built = scenario_at(args.scenario, cycle)
     settings = session_settings(args, cycle, "joint", polling=False)
-    targets = target_stream(args.targets)
+    ros_targets = RosTargets() if args.targets == "ros" else None
+    targets = ros_targets if ros_targets is not None else target_stream(args.targets)
     compensate = input_stage(built, cycle, "a raw wrench") if built.scenario.sensor else None
     ros_cycle = Ros2Cycle(
         built.controller, built.robot, built.q0, settings,
         lambda: built.supervisor.normal, targets, built.target_sink,
     )  # fmt: skip
     topics = _topics(args, args.force_sign)
-    session = Ros2Session(ros_cycle, topics, rate, compensate, args.wrench_period)
+    session = Ros2Session(ros_cycle, topics, rate, compensate, args.wrench_period, ros_targets)
     warn_first_impact(built, "ros2")
     realtime(args, "ros2")
     print(
@@ -148,6 +150,11 @@ def _topic_options(p: argparse.ArgumentParser) -> None:
         help="the wrench's frame_id when it is the sensor's raw reading (compensated by the "
         "scenario's [sensor]); base, base_link and world are the base frame",
     )
+    p.add_argument(
+        "--tool-frame",
+        default="tool0",
+        help="the wrench's frame_id when it is the compensated wrench in the tool's frame",
+    )
     p.add_argument("--rate", type=float, default=500.0, help="the joint states' rate [Hz]")
 
 
@@ -179,7 +186,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     )
     node.add_argument(
         "--targets",
-        help="a stream of runtime targets: 'stdin' or 'udp:HOST:PORT' (cmffc.drivers.targets)",
+        help="runtime targets: 'ros' (the node's ~/target_wrench and ~/target_pose topics), "
+        "'stdin' or 'udp:HOST:PORT' (cmffc.drivers.targets)",
     )
     node.add_argument(
         "--lockstep",

@@ -288,6 +288,7 @@ class RobotCycle:
         self.absolute = np.zeros(6)
         self.command_pose = self.start_pose.copy()
         self.sent = self.start_pose[:3, 3].copy()
+        self.command: Command | None = None
         return self.report
 
     # ------------------------------------------------------------ the shared steps
@@ -332,6 +333,7 @@ class RobotCycle:
         except CmffcError:
             report.faults += 1
             command = None
+        self.command = command  # the last step's command (None after a fault)
         absolute, hit = self._correction(command)
         report.limited += hit
         if k < report.t.size:

@@ -13,9 +13,10 @@ pose error (from the last command's joints, to 1e-12 in the pose's log); a joint
 controller's (``cmffc-joint``) are sent as they are.
 
 The wrench's ``frame_id`` says what it is: the robot's base (``base``, ``base_link`` or
-``world``: used as it is) or the sensor's frame (``--sensor-frame``, default
-``ft_sensor``: a raw reading, tared, gravity-compensated and filtered by the scenario's
-``[sensor]`` stage). Any other frame is refused.
+``world``: used as it is), the tool's frame (``--tool-frame``, default ``tool0``: a
+compensated wrench at the tool point, turned into the base frame), or the sensor's frame
+(``--sensor-frame``, default ``ft_sensor``: a raw reading, tared, gravity-compensated and
+filtered by the scenario's ``[sensor]`` stage). Any other frame is refused.
 
 The session stops, holding the last command (the robot's own controller keeps holding
 it), when joint states stop for 3 cycles, when the wrench is older than 5 of its
@@ -40,6 +41,7 @@ import pinocchio as pin
 
 from cmffc.control.types import Controller, TargetTaking
 from cmffc.drivers.cycle import CycleSettings, RobotCycle, SessionReport, TargetFeed
+from cmffc.drivers.targets import Target
 from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
 
@@ -48,6 +50,7 @@ __all__ = [
     "Ros2Cycle",
     "Ros2Session",
     "Ros2Topics",
+    "RosTargets",
     "joint_order",
     "require_rclpy",
     "solve_ik",
@@ -155,6 +158,7 @@ class Ros2Cycle(RobotCycle):
         super().__init__(controller, robot, q0, settings, kind, normal, targets, target_sink)
         self.command_q = self.q0.copy()
         self._ik = robot.model.createData()
+        self.last_wrench: np.ndarray | None = None
 
     def new_report(self) -> SessionReport:
         """Start a session: the logs, and the command at the start pose."""
@@ -165,12 +169,65 @@ class Ros2Cycle(RobotCycle):
         """The joint positions [rad] (model order) to send for the state at ``t`` [s]."""
         if not self.started:
             self.start(q)
+        self.last_wrench = wrench
         self.step(t, q, None, wrench)
         if self.kind == "cartesian":
             self.command_q = solve_ik(self.robot, self.command_pose, self.command_q, self._ik)
         else:
             self.command_q = self.q0 + np.radians(self.absolute)
         return self.command_q
+
+
+class RosTargets:
+    """Runtime targets from the node's ``~/target_wrench`` and ``~/target_pose`` topics.
+
+    A ``geometry_msgs/WrenchStamped`` (base frame) sets the desired wrench (its force
+    along the normal), a ``geometry_msgs/PoseStamped`` (base frame) the tool's target
+    pose; each applies in the cycle after it arrives, within the safety limits as a
+    ``--targets`` stream's (`cmffc.drivers.targets`).
+    """
+
+    def __init__(self) -> None:
+        self.rejected = 0
+        self.last_error = ""
+        self._waiting: list[Target] = []
+
+    def add_wrench(self, message: Any) -> None:
+        """Queue a ``WrenchStamped`` as a desired wrench."""
+        f, t = message.wrench.force, message.wrench.torque
+        values = np.array([f.x, f.y, f.z, t.x, t.y, t.z], dtype=float)
+        if message.header.frame_id not in ("", *BASE_FRAMES) or not np.all(np.isfinite(values)):
+            self.rejected += 1
+            self.last_error = (
+                f"~/target_wrench in frame {message.header.frame_id!r} or not finite; give "
+                "it in the base frame"
+            )
+            return
+        self._waiting.append(Target(wrench=values))
+
+    def add_pose(self, message: Any) -> None:
+        """Queue a ``PoseStamped`` as the tool's target pose."""
+        p, o = message.pose.position, message.pose.orientation
+        quaternion = np.array([o.w, o.x, o.y, o.z], dtype=float)
+        norm = float(np.linalg.norm(quaternion))
+        if message.header.frame_id not in ("", *BASE_FRAMES) or not abs(norm - 1.0) < 1e-3:
+            self.rejected += 1
+            self.last_error = (
+                f"~/target_pose in frame {message.header.frame_id!r} or with a quaternion of "
+                f"norm {norm:.4g}; give a unit quaternion in the base frame"
+            )
+            return
+        w, x, y, z = quaternion / norm
+        pose = np.eye(4)
+        pose[:3, :3] = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        pose[:3, 3] = (p.x, p.y, p.z)
+        self._waiting.append(Target(pose=pose))
+
+    def due(self, t: float) -> list[Target]:
+        """The targets that arrived since the last cycle."""
+        del t
+        out, self._waiting = self._waiting, []
+        return out
 
 
 @dataclass(frozen=True)
@@ -185,6 +242,8 @@ class Ros2Topics:
             (``JointTrajectory``).
         command_joints: the controller's joint order (default: the model's).
         sensor_frame: the ``frame_id`` of a raw sensor reading.
+        tool_frame: the ``frame_id`` of a compensated wrench in the tool's frame (at the
+            tool point): it is turned into the base frame with the tool's orientation.
         force_sign: -1 if the wrench is the force the tool exerts on the object.
     """
 
@@ -194,6 +253,7 @@ class Ros2Topics:
     command_type: str = "position"
     command_joints: tuple[str, ...] = ()
     sensor_frame: str = "ft_sensor"
+    tool_frame: str = "tool0"
     force_sign: float = 1.0
 
 
@@ -208,6 +268,8 @@ class Ros2Session:
             frame), or None (such a reading is then refused).
         wrench_period: the wrench's own period [s] (a wrench 5 periods old stops the
             session; None: the joint states' cycle).
+        ros_targets: the targets taken from ``~/target_wrench`` and ``~/target_pose``
+            (``--targets ros``; the cycle's target feed), or None.
     """
 
     def __init__(
@@ -217,13 +279,14 @@ class Ros2Session:
         rate: float,
         compensate: Any = None,
         wrench_period: float | None = None,
+        ros_targets: RosTargets | None = None,
     ) -> None:
         if topics.command_type not in ("position", "trajectory"):
             raise ConfigError(
                 f"--command-type {topics.command_type!r}; use 'position' or 'trajectory'"
             )
         self.cycle, self.topics, self.rate = cycle, topics, rate
-        self.compensate = compensate
+        self.compensate, self.ros_targets = compensate, ros_targets
         self.wrench_period = wrench_period or cycle.settings.cycle
         self.journal: Any = None
         self.model_names = [cycle.robot.model.names[j] for j in range(1, cycle.robot.model.njoints)]
@@ -247,6 +310,10 @@ class Ros2Session:
         if frame in BASE_FRAMES:
             base: np.ndarray = values
             return base
+        if frame == self.topics.tool_frame:
+            r = pose[:3, :3]
+            turned: np.ndarray = np.concatenate((r @ values[:3], r @ values[3:]))
+            return turned
         if frame == self.topics.sensor_frame:
             if self.compensate is None:
                 raise ConfigError(
@@ -257,8 +324,9 @@ class Ros2Session:
             return out
         raise ConfigError(
             f"the wrench on {self.topics.wrench} has frame_id {frame!r}; cmffc takes "
-            f"{', '.join(BASE_FRAMES)} (the base) or {self.topics.sensor_frame!r} "
-            "(--sensor-frame, a raw sensor reading)"
+            f"{', '.join(BASE_FRAMES)} (the base), {self.topics.tool_frame!r} (--tool-frame, "
+            f"the tool's frame) or {self.topics.sensor_frame!r} (--sensor-frame, a raw "
+            "sensor reading)"
         )
 
     def _check_rate(self, stamp: float) -> None:
@@ -314,6 +382,13 @@ class Ros2Session:
             self._wrench = (values, message.header.frame_id, time.perf_counter(), stamp)
 
         node.create_subscription(WrenchStamped, topics.wrench, on_wrench, 10)
+        if self.ros_targets is not None:
+            from geometry_msgs.msg import PoseStamped
+
+            targets = self.ros_targets
+            node.create_subscription(WrenchStamped, "~/target_wrench", targets.add_wrench, 10)
+            node.create_subscription(PoseStamped, "~/target_pose", targets.add_pose, 10)
+        tell = _StatePublishers(node, cycle)
         settings = cycle.settings
         started = time.perf_counter()
         last = math.nan
@@ -372,6 +447,7 @@ class Ros2Session:
             publish(command, message.header.stamp)
             report.answered += 1
             report.times.add(received)
+            tell(message.header.stamp, report)  # after the command: it never waits for these
             last = now
             k += 1
             if k % 100 == 0:
@@ -436,3 +512,65 @@ class Ros2Session:
             pub.publish(message)
 
         return send_trajectory
+
+
+class _StatePublishers:
+    """What the node does, on its own topics (rqt, PlotJuggler, foxglove read them).
+
+    ``~/contact_wrench`` (``WrenchStamped``, base frame: the wrench the controller used),
+    ``~/command_pose`` (``PoseStamped``: the commanded tool pose), ``~/damping`` and
+    ``~/selection`` (``Float64MultiArray``: the desired damping per axis, the selection S),
+    ``~/status`` (``diagnostic_msgs/DiagnosticStatus``: the mode; the guard; the object
+    estimate; the states superseded so far).
+    """
+
+    def __init__(self, node: Any, cycle: Ros2Cycle) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        from geometry_msgs.msg import PoseStamped, WrenchStamped
+        from std_msgs.msg import Float64MultiArray
+
+        self.cycle = cycle
+        self.types = (WrenchStamped, PoseStamped, Float64MultiArray, DiagnosticStatus, KeyValue)
+        self.wrench = node.create_publisher(WrenchStamped, "~/contact_wrench", 10)
+        self.pose = node.create_publisher(PoseStamped, "~/command_pose", 10)
+        self.damping = node.create_publisher(Float64MultiArray, "~/damping", 10)
+        self.selection = node.create_publisher(Float64MultiArray, "~/selection", 10)
+        self.status = node.create_publisher(DiagnosticStatus, "~/status", 10)
+
+    def __call__(self, stamp: Any, report: SessionReport) -> None:
+        wrench_type, pose_type, array_type, status_type, pair = self.types
+        cycle, k = self.cycle, report.cycles - 1
+        command = cycle.command
+        wrench = wrench_type()
+        wrench.header.stamp, wrench.header.frame_id = stamp, "base"
+        used = cycle.last_wrench
+        if used is not None:
+            f, t = wrench.wrench.force, wrench.wrench.torque
+            f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in used)
+        self.wrench.publish(wrench)
+        pose = pose_type()
+        pose.header.stamp, pose.header.frame_id = stamp, "base"
+        target = (
+            cycle.command_pose if cycle.kind == "cartesian" else cycle.robot.pose(cycle.command_q)
+        )
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
+            float(v) for v in target[:3, 3]
+        )
+        x, y, z, w = pin.Quaternion(target[:3, :3]).coeffs().tolist()
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = x, y, z, w
+        self.pose.publish(pose)
+        if command is not None:
+            self.damping.publish(array_type(data=[float(v) for v in command.damping]))
+            self.selection.publish(array_type(data=[float(v) for v in command.selection]))
+        status = status_type()
+        status.name, status.hardware_id = "cmffc", "ros2_control arm"
+        guard = str(report.status[k]) if 0 <= k < report.status.size else ""
+        status.level = status_type.WARN if guard else status_type.OK
+        status.message = command.mode if command is not None else "fault"
+        values = [("guard", guard), ("superseded", str(report.superseded))]
+        if 0 <= k < report.stiffness_estimate.size and math.isfinite(report.stiffness_estimate[k]):
+            values.append(("object_stiffness", repr(float(report.stiffness_estimate[k]))))
+            values.append(("object_damping", repr(float(report.damping_estimate[k]))))
+        status.values = [pair(key=key, value=value) for key, value in values]
+        self.status.publish(status)
