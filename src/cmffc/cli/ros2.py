@@ -66,7 +66,18 @@ def _cmd_ros2(args: argparse.Namespace) -> int:
         lambda: built.supervisor.normal, targets, built.target_sink,
     )  # fmt: skip
     topics = _topics(args, args.force_sign)
-    session = Ros2Session(ros_cycle, topics, rate, compensate, args.wrench_period, ros_targets)
+    force_source = None
+    if args.force_source is not None:
+        from cmffc.drivers.force import UdpForce
+        from cmffc.drivers.udp import parse_address
+
+        if not args.force_source.startswith("udp:"):
+            raise ConfigError(f"--force-source {args.force_source!r}; use 'udp:HOST:PORT'")
+        address = parse_address(args.force_source[4:], "--force-source udp:")
+        force_source = UdpForce(address, stale_after=5.0 * (args.wrench_period or cycle))
+    session = Ros2Session(
+        ros_cycle, topics, rate, compensate, args.wrench_period, ros_targets, force_source
+    )
     warn_first_impact(built, "ros2")
     realtime(args, "ros2")
     print(
@@ -177,6 +188,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         type=float,
         default=1.0,
         help="-1 if the wrench is the force the tool exerts on the object",
+    )
+    node.add_argument(
+        "--force-source",
+        help="'udp:HOST:PORT': read the force from a UDP stream of six numbers (base frame) "
+        "instead of the wrench topic",
     )
     node.add_argument(
         "--wrench-period",

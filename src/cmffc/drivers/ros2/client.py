@@ -270,6 +270,8 @@ class Ros2Session:
             session; None: the joint states' cycle).
         ros_targets: the targets taken from ``~/target_wrench`` and ``~/target_pose``
             (``--targets ros``; the cycle's target feed), or None.
+        force_source: a force stream outside ROS (``--force-source udp:HOST:PORT``,
+            `cmffc.drivers.force.UdpForce`) read instead of the wrench topic, or None.
     """
 
     def __init__(
@@ -280,6 +282,7 @@ class Ros2Session:
         compensate: Any = None,
         wrench_period: float | None = None,
         ros_targets: RosTargets | None = None,
+        force_source: Any = None,
     ) -> None:
         if topics.command_type not in ("position", "trajectory"):
             raise ConfigError(
@@ -287,6 +290,7 @@ class Ros2Session:
             )
         self.cycle, self.topics, self.rate = cycle, topics, rate
         self.compensate, self.ros_targets = compensate, ros_targets
+        self.force_source = force_source
         self.wrench_period = wrench_period or cycle.settings.cycle
         self.journal: Any = None
         self.model_names = [cycle.robot.model.names[j] for j in range(1, cycle.robot.model.njoints)]
@@ -303,6 +307,9 @@ class Ros2Session:
         return self._order[1]
 
     def _force(self, pose: np.ndarray) -> np.ndarray | None:
+        if self.force_source is not None:
+            reading: np.ndarray | None = self.force_source.read(None, pose)
+            return reading
         if self._wrench is None:
             return None
         values, frame, _, _ = self._wrench
@@ -428,9 +435,11 @@ class Ros2Session:
             if math.isnan(first_stamp):
                 first_stamp = stamp
             self._check_rate(stamp)
-            self._await_wrench(executor, stamp)
+            if self.force_source is None:
+                self._await_wrench(executor, stamp)
             if (
-                not settings.lockstep
+                self.force_source is None
+                and not settings.lockstep
                 and self._wrench is not None
                 and now - self._wrench[2] > 5.0 * self.wrench_period
             ):
