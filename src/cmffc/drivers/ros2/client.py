@@ -529,8 +529,8 @@ class _StatePublishers:
     ``~/contact_wrench`` (``WrenchStamped``, base frame: the wrench the controller used),
     ``~/command_pose`` (``PoseStamped``: the commanded tool pose), ``~/damping`` and
     ``~/selection`` (``Float64MultiArray``: the desired damping per axis, the selection S),
-    ``~/status`` (``diagnostic_msgs/DiagnosticStatus``: the mode; the guard; the object
-    estimate; the states superseded so far).
+    ``~/status`` (``diagnostic_msgs/DiagnosticStatus``: the mode; the guard; the desired
+    force; the object estimate; the states superseded so far).
     """
 
     def __init__(self, node: Any, cycle: Ros2Cycle) -> None:
@@ -578,6 +578,8 @@ class _StatePublishers:
         status.level = status_type.WARN if guard else status_type.OK
         status.message = command.mode if command is not None else "fault"
         values = [("guard", guard), ("superseded", str(report.superseded))]
+        if command is not None:
+            values.append(("desired_force", repr(float(command.desired_force))))
         if 0 <= k < report.stiffness_estimate.size and math.isfinite(report.stiffness_estimate[k]):
             values.append(("object_stiffness", repr(float(report.stiffness_estimate[k]))))
             values.append(("object_damping", repr(float(report.damping_estimate[k]))))
