@@ -253,19 +253,21 @@ def test_the_node_says_what_it_does_and_takes_targets_on_its_own_topics(tmp_path
 
 
 def test_a_node_that_stops_publishing_joint_states_ends_the_session(tmp_path, domain):
+    # on the real clock (no lock-step), at 10 Hz: 3 cycles are 300 ms, longer than a busy
+    # machine keeps the played arm from publishing
     built, names = _arm_for("cmffc-critical")
     client = subprocess.Popen(
-        [*CLI, "ros2", "cmffc-critical", "--rate", "100", "--stop-after", "1"],
+        [*CLI, "ros2", "cmffc-critical", "--rate", "10", "--stop-after", "1"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    arm = PlayedArm(names, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 100.0, states=30)
+    arm = PlayedArm(names, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 10.0, states=30)
     try:
-        arm.play(5.0)
+        arm.play(10.0)
     finally:
         arm.close()
     out, _ = client.communicate(timeout=120)
     assert "the joint states stopped" in out, out
-    assert "3 cycles of 10 ms" in out
+    assert "3 cycles of 100 ms" in out
     assert "cycles 30," in out  # every state it got was a cycle, none after
 
 
