@@ -292,3 +292,23 @@ def test_the_shared_sample_state_is_read_only():
     ):
         with pytest.raises(ValueError, match="read-only"):
             getattr(s, name)[0] = 1.0
+
+
+def test_the_plain_float_rotations_equal_numpy_s_formulas():
+    import math
+
+    from cmffc.model.spatial import axis_rotation, cross3, minimal_rotation
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        np.testing.assert_allclose(cross3(a, b), np.cross(a, b), rtol=1e-12, atol=1e-15)
+        axis = a / np.linalg.norm(a)
+        angle = float(rng.uniform(-math.pi, math.pi))
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        rodrigues = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+        np.testing.assert_allclose(axis_rotation(axis, angle), rodrigues, atol=1e-14)
+        u, v = axis, b / np.linalg.norm(b)
+        turn = minimal_rotation(u, v)
+        np.testing.assert_allclose(turn @ u, v, atol=1e-12)
+        np.testing.assert_allclose(turn @ turn.T, np.eye(3), atol=1e-12)

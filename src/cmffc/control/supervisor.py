@@ -50,7 +50,7 @@ from cmffc.control.paths import Path, SurfaceJob, _stroke, tool_rotation
 from cmffc.control.references import Approach414
 from cmffc.control.types import Mode
 from cmffc.exceptions import ConfigError
-from cmffc.model.spatial import CartesianReference, axis_rotation, minimal_rotation
+from cmffc.model.spatial import CartesianReference, axis_rotation, cross3, minimal_rotation
 from cmffc.world.surfaces import Surface
 
 __all__ = ["JobSupervisor", "Phase", "Supervisor"]
@@ -803,7 +803,7 @@ class JobSupervisor(Supervisor):
         turn = minimal_rotation(seg.normals[0], normal)
         rotation = turn @ rest.desired.rotation
         if lean != 0.0:
-            rotation = axis_rotation(_unit(np.cross(normal, tangent)), lean) @ rotation
+            rotation = axis_rotation(_unit(cross3(normal, tangent)), lean) @ rotation
         if self._task0 is not None:
             self.task_rotation = minimal_rotation(self.plane.normal, normal) @ self._task0
         self.desired_wrench[:3] = self.desired_force * normal

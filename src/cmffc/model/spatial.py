@@ -29,6 +29,7 @@ __all__ = [
     "abc_to_rotation",
     "axis_rotation",
     "cartesian_error",
+    "cross3",
     "minimal_rotation",
     "rotation_to_abc",
 ]
@@ -131,17 +132,31 @@ class CommandDifferences:
         return velocity, acceleration
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors, on plain floats (``np.cross`` costs ~10 µs)."""
+    ax, ay, az = a.tolist()
+    bx, by, bz = b.tolist()
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
 def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    out: np.ndarray = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-    return out
+    """Rotation by ``angle`` [rad] about the unit ``axis`` (Rodrigues), on plain floats."""
+    x, y, z = axis.tolist()
+    s, c = math.sin(angle), math.cos(angle)
+    v = 1.0 - c
+    return np.array(
+        [
+            [c + v * x * x, v * x * y - s * z, v * x * z + s * y],
+            [v * x * y + s * z, c + v * y * y, v * y * z - s * x],
+            [v * x * z - s * y, v * y * z + s * x, c + v * z * z],
+        ]
+    )
 
 
 def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation that carries the unit vector ``a`` onto the unit vector ``b``."""
-    axis = np.cross(a, b)
-    sine = float(np.linalg.norm(axis))
+    axis = cross3(a, b)
+    sine = math.sqrt(float(axis @ axis))
     if sine < 1e-12:
         return np.eye(3)
     return axis_rotation(axis / sine, math.atan2(sine, float(a @ b)))

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
-from cmffc.model.spatial import axis_rotation
+from cmffc.model.spatial import axis_rotation, cross3
 
 __all__ = ["Cylinder", "Plane", "Sphere", "Surface", "material"]
 
@@ -427,10 +427,10 @@ class Sphere(Surface):
         (and a frame attached to it) there.
         """
         r = start - self.center
-        radius = float(np.linalg.norm(r))
+        radius = math.sqrt(float(r @ r))
         n0 = r / radius
-        t = tangent - (tangent @ n0) * n0
-        axis = np.cross(n0, t / np.linalg.norm(t))
+        t = tangent - float(tangent @ n0) * n0
+        axis = cross3(n0, t / math.sqrt(float(t @ t)))
         rotation = axis_rotation(axis, distance / radius)
         return self.center + rotation @ r, rotation
 
@@ -526,7 +526,7 @@ class Cylinder(Surface):
         n0 = r / radius
         t = tangent - (tangent @ n0) * n0
         t = t / np.linalg.norm(t)
-        axial, around = float(t @ self.axis), float(t @ np.cross(self.axis, n0))
+        axial, around = float(t @ self.axis), float(t @ cross3(self.axis, n0))
         rotation = axis_rotation(self.axis, distance * around / radius)
         out: np.ndarray = start + (rotation @ r - r) + distance * axial * self.axis
         return out, rotation
