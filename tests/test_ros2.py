@@ -306,3 +306,52 @@ def test_joint_states_without_the_model_s_joints_are_refused(tmp_path, domain):
     assert client.returncode == 2, out
     assert "without the model's" in out
     assert names[0] in out
+
+
+def test_the_emulated_arm_follows_a_controller_node_written_from_the_ros_docs(tmp_path, domain):
+    # a controller as the ros2_control docs show one: it reads /joint_states and, for each,
+    # publishes the joint positions to reach on the forward position controller's topic
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    built, names = _arm_for("cmffc-critical")
+    target = np.array(built.q0, dtype=float)
+    target[0] += 0.02  # 20 mrad on the first joint, in free air before the object
+    emulator = subprocess.Popen(
+        [*CLI, "emulate-ros2", "--scenario", "cmffc-critical", "--rate", "100", "--lockstep",
+         "--duration", "2", "--out", str(tmp_path / "e"), "--wait", "120"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("docs_controller", context=context)
+    publisher = node.create_publisher(
+        Float64MultiArray, "/forward_position_controller/commands", 10
+    )
+    states = []
+
+    def on_state(message):
+        states.append(list(message.name))
+        publisher.publish(Float64MultiArray(data=[float(v) for v in target]))
+
+    node.create_subscription(JointState, "/joint_states", on_state, 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        while emulator.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    out, _ = emulator.communicate(timeout=60)
+    assert emulator.returncode == 0, out
+    assert "late 0," in out
+    assert states[0] == names  # the model's joints by name
+    log = np.genfromtxt(tmp_path / "e" / "ros2-emulator.csv", delimiter=",", names=True)
+    assert log["answered"].all()
+    # the arm's own servo took it to the commanded joints' tool point
+    wanted = built.robot.pose(target)[:3, 3]
+    reached = np.array([log["actual_x"][-1], log["actual_y"][-1], log["actual_z"][-1]])
+    np.testing.assert_allclose(reached, wanted, atol=1e-4)

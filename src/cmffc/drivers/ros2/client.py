@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +54,7 @@ __all__ = [
     "RosTargets",
     "joint_order",
     "require_rclpy",
+    "ros_node",
     "solve_ik",
 ]
 
@@ -73,6 +75,30 @@ def require_rclpy() -> Any:
             "(ROS 2 Jazzy's wheels, Python 3.11)"
         ) from e
     return rclpy
+
+
+@contextmanager
+def ros_node(name: str) -> Iterator[tuple[Any, Any]]:
+    """A node ``name`` and its executor in a context of their own, shut down on leaving.
+
+    rclpy's own signal handlers stay off: cmffc's (`cmffc.stopping`) keep a stopped
+    session's log.
+    """
+    rclpy = require_rclpy()
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def joint_order(model_names: list[str], names: list[str], what: str) -> np.ndarray:
@@ -354,21 +380,8 @@ class Ros2Session:
     # ------------------------------------------------------------ the session
     def run(self) -> SessionReport:
         """Serve the cycle until the session ends; returns its report."""
-        rclpy = require_rclpy()
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        context = rclpy.context.Context()
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node("cmffc", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        try:
+        with ros_node("cmffc") as (node, executor):
             return self._serve(node, executor)
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.shutdown(context=context)
 
     def _serve(self, node: Any, executor: Any) -> SessionReport:
         from geometry_msgs.msg import WrenchStamped

@@ -27,7 +27,7 @@ import numpy as np
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.emulation import RawSensor, log_columns
 from cmffc.drivers.journal import LoopJournal
-from cmffc.drivers.ros2.client import Ros2Topics, joint_order, require_rclpy
+from cmffc.drivers.ros2.client import Ros2Topics, joint_order, ros_node
 from cmffc.drivers.udp import wait_until
 from cmffc.exceptions import ConfigError
 from cmffc.model.robot import Robot
@@ -146,21 +146,8 @@ class Ros2Emulator:
 
     def run(self, log_to: Path | None = None) -> Ros2EmulatorReport:
         """Emulate until the duration ends, the controller is gone, or a signal."""
-        rclpy = require_rclpy()
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        context = rclpy.context.Context()
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node("emulated_arm", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        try:
+        with ros_node("emulated_arm") as (node, executor):
             return self._run(node, executor, log_to)
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.shutdown(context=context)
 
     def _run(self, node: Any, executor: Any, log_to: Path | None) -> Ros2EmulatorReport:
         st = self.settings
