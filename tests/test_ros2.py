@@ -48,7 +48,7 @@ def run_pair(tmp_path, case: str, rate: float, duration: float, *extra: str):
     """``cmffc ros2`` and ``cmffc emulate-ros2`` in lock-step, in two processes."""
     client = subprocess.Popen(
         [*CLI, "ros2", case, "--rate", str(rate), "--lockstep", "--out", str(tmp_path / "c"),
-         "--stop-after", "2", *extra],
+         "--stop-after", "120", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     emulator = subprocess.run(

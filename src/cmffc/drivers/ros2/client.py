@@ -429,6 +429,14 @@ class Ros2Session:
                         )
                 elif settings.lockstep and now - last > settings.stop_after:
                     report.stopped = f"no joint state for {settings.stop_after:g} s"
+                elif (
+                    settings.lockstep
+                    and now - checked > 0.25
+                    and node.count_publishers(topics.joint_states) == 0
+                ):
+                    report.stopped = (
+                        f"the arm's node is gone: nothing publishes {topics.joint_states}"
+                    )
                 elif not settings.lockstep and now - last > 3.0 * settings.cycle:
                     report.stopped = (
                         f"the joint states stopped: none for {(now - last) * 1e3:.3g} ms (3 "
