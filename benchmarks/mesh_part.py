@@ -7,7 +7,7 @@ preparing the part) and of running it, then the medians, the ratio of the runs' 
 (the issue's target: at most 1.5), and the contact query's cost per call against the
 sphere's, and how far the mesh job's trace lies from the sphere's.
 
-    python benchmarks/mesh_part.py [--repeats 5] [--subdivisions 6]
+    python benchmarks/mesh_part.py [--repeats 5] [--subdivisions 6] [--plant mujoco]
 """
 
 from __future__ import annotations
@@ -41,8 +41,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--subdivisions", type=int, default=6)
+    parser.add_argument(
+        "--plant",
+        choices=("pinocchio", "mujoco"),
+        default="pinocchio",
+        help="the physics of both jobs (on MuJoCo the mesh is its tangent patch)",
+    )
     args = parser.parse_args()
     spec, folder = load(SHIPPED / "polish-sphere-ur5.toml")
+    spec = spec.replace({"simulation.plant": args.plant})
     sphere = build(spec, folder)
     with tempfile.TemporaryDirectory() as tmp:
         ico = trimesh.creation.icosphere(subdivisions=args.subdivisions, radius=250.0)
@@ -69,7 +76,10 @@ def main() -> None:
                 times[name].append(time.perf_counter() - start)
                 if name == "mesh":
                     meshed = built
-        print(f"part: {len(ico.faces)} faces; {args.repeats} alternating runs of each job")
+        print(
+            f"part: {len(ico.faces)} faces; {args.repeats} alternating runs of each job "
+            f"on the {args.plant} plant"
+        )
         for name, values in times.items():
             runs = " ".join(f"{v:.3f}" for v in values)
             print(f"{name:11s} median {statistics.median(values):.3f} s   runs: {runs}")

@@ -274,19 +274,102 @@ def test_the_sphere_job_on_an_icosphere_gives_the_analytic_spheres_run(tmp_path)
     assert run.summary().contact_losses == 0
 
 
-@pytest.mark.slow  # the slower tier: resampling the part into an hfield takes ~8 s
-def test_on_mujoco_the_icosphere_job_presses_and_strokes_as_the_sphere_but_spikes(tmp_path):
+def test_on_mujoco_the_icosphere_job_gives_the_analytic_spheres_run(tmp_path):
+    # the part as a tangent patch under the tool (simulation.mujoco_mesh = "patch"),
+    # against the same job on MuJoCo's own sphere geom
+    pytest.importorskip("mujoco")
     analytic, meshed = sphere_and_mesh_jobs(tmp_path, "mujoco")
+    assert meshed.settings.mujoco_mesh == "patch"  # the default
+    force, stroke, angle, run = compare(analytic, meshed)
+    assert force <= 0.01  # of Fd, RMS (measured: 0.05 %)
+    assert stroke <= 0.5e-3
+    assert angle <= 0.5
+    assert run.summary().contact_losses == 0
+
+
+@pytest.mark.slow  # the slower tier: resampling the part into an hfield takes ~8 s
+def test_on_mujoco_the_icosphere_as_an_hfield_presses_and_strokes_as_the_sphere_but_spikes(
+    tmp_path,
+):
+    import dataclasses
+
+    pytest.importorskip("mujoco")
+    analytic, meshed = sphere_and_mesh_jobs(tmp_path, "mujoco")
+    meshed = dataclasses.replace(
+        meshed, settings=dataclasses.replace(meshed.settings, mujoco_mesh="hfield")
+    )
     force, stroke, angle, run = compare(analytic, meshed)
     # the stroke and the tool's angle are the sphere's, and the force at rest after it.
     # The force trace is not: MuJoCo collides the tool with the hfield's triangles prism
     # by prism, and the force spikes where the tool crosses their edges, as on a scanned
     # part (docs/plants.md). Measured: 5.2 % of Fd RMS against MuJoCo's own sphere, with
-    # contact losses, where cmffc's plant gives 0.05 %; the test holds what MuJoCo allows.
+    # contact losses, where the patch gives 0.05 %; the test holds what the hfield allows.
     assert stroke <= 0.5e-3
     assert angle <= 0.5
     assert run.contact_force[-1] == pytest.approx(analytic.run().contact_force[-1], rel=0.01)
     assert force > 0.01  # when MuJoCo's hfield stops spiking, this says so
+
+
+def test_the_mujoco_patch_lies_on_the_tangent_plane_under_the_tool_and_leaves_past_the_border():
+    from cmffc.exceptions import ConfigError
+    from cmffc.scenario import build, load
+    from cmffc.sim.mujoco import PATCH_HALF, TOOL_RADIUS, patch_pose
+
+    example = Path(__file__).parents[1] / "examples" / "mesh" / "polish-freeform-ur5.toml"
+    spec, folder = load(example)
+    part = build(spec, folder).plane
+    body = part.point
+    rng = np.random.default_rng(3)
+    checked, over = 0, None
+    while checked < 20 or over is None:
+        above = np.array([0.4869, 0.10915, 0.5]) + np.r_[rng.uniform(-0.03, 0.03, 2), 0.0]
+        try:
+            tool = part.first_hit(above, [0, 0, -1.0])[0]
+        except ConfigError:  # the line misses the part: over the hole or off it
+            over = np.array([above[0], above[1], 0.4119])
+            continue
+        tool = tool + rng.uniform(-2e-3, 2e-3) * part.surface_normal(tool)
+        checked += 1
+        centre, quat = patch_pose(part, tool, body, TOOL_RADIUS)
+        w, x, y, z = quat
+        top_normal = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        np.testing.assert_allclose(top_normal, part.surface_normal(tool), atol=1e-12)
+        # the box's top face lies one tool radius under the smooth surface: the tool
+        # sphere's centre is one radius less the part's depth above it
+        top = body + centre + PATCH_HALF[2] * top_normal
+        gap = float((tool - top) @ top_normal)
+        assert gap == pytest.approx(TOOL_RADIUS - part.penetration(tool), abs=1e-9)
+    # over the hole the surface's point under the tool is on the hole's rim, outside
+    # it: the patch's face stays more than a tool radius away, so there is no contact
+    centre, quat = patch_pose(part, over, body, TOOL_RADIUS)
+    assert part.penetration(over) < 0.0
+    w, x, y, z = quat
+    top_normal = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    assert (over - (body + centre + PATCH_HALF[2] * top_normal)) @ top_normal > TOOL_RADIUS
+
+
+def test_past_an_open_border_the_mujoco_patch_is_put_out_of_reach():
+    from cmffc.sim.mujoco import TOOL_RADIUS, patch_pose
+
+    class Past:  # a surface with no point under the tool (MeshSurface's δ = −inf)
+        normal = np.array([0.0, 0.0, 1.0])
+
+        def penetration(self, position):
+            return -np.inf
+
+        def surface_normal(self, position):
+            return self.normal
+
+    centre, _ = patch_pose(Past(), np.zeros(3), np.zeros(3), TOOL_RADIUS)  # type: ignore[arg-type]
+    assert np.linalg.norm(centre) >= 0.9
+
+
+def test_a_bad_mujoco_mesh_setting_is_refused_naming_it():
+    from cmffc.exceptions import ConfigError
+    from cmffc.sim.loop import Settings
+
+    with pytest.raises(ConfigError, match="mujoco_mesh = 'sdf'; it must be one of patch, hfield"):
+        Settings(mujoco_mesh="sdf")
 
 
 def test_a_bad_part_in_a_scenario_is_one_line_from_the_cli(tmp_path):
@@ -328,7 +411,7 @@ def test_mujoco_s_hfield_of_a_mesh_part_lies_where_the_part_does_not_mirrored():
     spec, folder = load(example)
     built = build(spec, folder)
     part = built.plane
-    model = MujocoModel(built.robot, part, timestep=1e-4)
+    model = MujocoModel(built.robot, part, timestep=1e-4, mesh="hfield")
     m, d = model.model, model.data
     mujoco.mj_forward(m, d)
     part_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "part")

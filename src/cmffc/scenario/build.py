@@ -336,6 +336,7 @@ def build(scenario: Scenario, folder: Path | None = None) -> Built:
         sensor_delay,
         sim.plant,
         sim.mujoco_substeps,
+        sim.mujoco_mesh,
     )
     hint = check_numerics(resolved, robot, q0, plane, settings)
     return Built(

@@ -279,6 +279,13 @@ class SimulationSpec(Strict):
     mujoco_substeps: Annotated[int, Field(ge=1)] = key(
         "MuJoCo steps per servo update (plant = 'mujoco')", default=10
     )
+    mujoco_mesh: Literal["patch", "hfield"] = key(
+        "how a mesh part is given to MuJoCo (plant = 'mujoco'): 'patch', a box on the "
+        "smooth surface's tangent plane under the tool, moved each servo period; "
+        "'hfield', the part resampled as a height field, whose force spikes where the "
+        "tool crosses its triangles' edges",
+        default="patch",
+    )
 
 
 Poisson = Annotated[float, Field(ge=0, lt=0.5, allow_inf_nan=False)]

@@ -40,6 +40,10 @@ __all__ = [
 #: The plants a simulation can run on.
 PLANTS = ("pinocchio", "mujoco")
 
+#: How a mesh part is given to MuJoCo: a tangent patch moved each servo period under the
+#: tool, or the part resampled as an hfield (`cmffc.sim.mujoco.mjcf`).
+MESH_CONTACTS = ("patch", "hfield")
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -58,6 +62,8 @@ class Settings:
             or ``"mujoco"`` (`cmffc.sim.mujoco.MujocoArm`, cmffc[mujoco]).
         mujoco_substeps: MuJoCo steps per servo update, ≥ 1 (the MuJoCo plant only;
             the Pinocchio plant integrates with ``integration_substeps``).
+        mujoco_mesh: how a mesh part is given to MuJoCo: ``"patch"`` or ``"hfield"``
+            (`cmffc.sim.mujoco.mjcf`'s ``mesh``).
     """
 
     duration: float = 5.0
@@ -68,6 +74,7 @@ class Settings:
     sensor_delay: float = 0.0
     plant: str = "pinocchio"
     mujoco_substeps: int = 10
+    mujoco_mesh: str = "patch"
 
     def __post_init__(self) -> None:
         for name in ("duration", "dt"):
@@ -84,6 +91,10 @@ class Settings:
                 raise ConfigError(f"{name} = {value!r}; it must be a whole number >= 1")
         if self.plant not in PLANTS:
             raise ConfigError(f"plant = {self.plant!r}; it must be one of {', '.join(PLANTS)}")
+        if self.mujoco_mesh not in MESH_CONTACTS:
+            raise ConfigError(
+                f"mujoco_mesh = {self.mujoco_mesh!r}; it must be one of {', '.join(MESH_CONTACTS)}"
+            )
 
     @property
     def samples(self) -> int:
@@ -247,6 +258,7 @@ def make_arm(
             settings.mujoco_substeps,
             local_force,
             *delays,
+            mesh=settings.mujoco_mesh,
         )
     return ServoedArm(
         robot,

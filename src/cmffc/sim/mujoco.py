@@ -39,12 +39,15 @@ instead of at once. The geometry is the scenario's shape shrunk by the tool sphe
 radius, so that contact begins when the tool point reaches the nominal surface: a box
 for a plane, a sphere, a capsule for a cylinder (its side is exact), and for a scanned
 part an ``hfield`` sampled from its spline every `HFIELD_SPACING` (where MuJoCo's force
-spikes as the tool crosses the triangles' edges: docs/plants.md). A layered part's
-joint has no spring: its layered law (`cmffc.world.surfaces.Surface.spring_force`) is
-applied to it as a force each step, since MuJoCo's joint spring is linear. Coulomb's μ
-is MuJoCo's elliptic friction cone; with three slide joints instead of one (a part free
-to move along the surface too), the friction drags the light part and it sticks and
-slips (measured: 18 % of Fd RMS and 8 contact losses on the sphere polishing job).
+spikes as the tool crosses the triangles' edges: docs/plants.md). A mesh part is a box on
+the smooth surface's tangent plane under the tool (`_mesh_patch`), moved there before each
+servo period with the slide's axis, or, with ``mesh="hfield"``, resampled as an hfield.
+A layered part's joint has no spring: its layered law
+(`cmffc.world.surfaces.Surface.spring_force`) is applied to it as a force each step,
+since MuJoCo's joint spring is linear. Coulomb's μ is MuJoCo's elliptic friction cone;
+with three slide joints instead of one (a part free to move along the surface too), the
+friction drags the light part and it sticks and slips (measured: 18 % of Fd RMS and 8
+contact losses on the sphere polishing job).
 
 **The contact's settings** were chosen by measurement, not derived: the normal rows'
 time constant 2 h and impedance 0.999 and the part's mass, from four combinations, by
@@ -74,6 +77,7 @@ import pinocchio as pin
 
 from cmffc.exceptions import ConfigError, ModelError
 from cmffc.model.robot import Robot
+from cmffc.sim.loop import MESH_CONTACTS
 from cmffc.sim.plant import Servo, ServoedArm, _start
 from cmffc.world.heightfield import HeightField
 from cmffc.world.mesh import MeshSurface
@@ -331,8 +335,12 @@ class _Part(NamedTuple):
     pair: str
 
 
-def _part(surface: Surface, timestep: float, radius: float) -> _Part:
-    """The part's body (slide joint, mass, geom) and its contact pair, as MJCF."""
+def _part(surface: Surface, timestep: float, radius: float, mesh: str = "patch") -> _Part:
+    """The part's body (slide joint, mass, geom) and its contact pair, as MJCF.
+
+    ``mesh`` is how a mesh part is given to MuJoCo: ``"patch"`` (`_mesh_patch`) or
+    ``"hfield"`` (`_mesh`).
+    """
     if surface.layer_depth is not None and not isinstance(surface, Plane):
         raise ConfigError(
             f"object: a layered {type(surface).__name__} cannot run on the MuJoCo plant "
@@ -359,6 +367,8 @@ def _part(surface: Surface, timestep: float, radius: float) -> _Part:
     elif isinstance(surface, HeightField):
         return _heightfield(surface, timestep, radius)
     elif isinstance(surface, MeshSurface):
+        if mesh == "patch":
+            return _mesh_patch(surface, timestep, radius)
         return _mesh(surface, timestep, radius)
     else:
         raise ConfigError(
@@ -454,6 +464,52 @@ def _hfield_part(
     return _Part(asset, _part_body(surface, timestep, centre, geom), _pair(surface, timestep))
 
 
+#: The half-sizes [m] of a mesh part's tangent patch: across the surface, and its depth.
+PATCH_HALF = (0.02, 0.02, 0.01)
+
+
+def _mesh_patch(surface: MeshSurface, timestep: float, radius: float) -> _Part:
+    """A mesh part as a tangent patch: a box whose top is the smooth surface's tangent plane.
+
+    The box lies one tool radius under the plane, so that the tool sphere's centre touches
+    it where cmffc's tool point touches the part; `MujocoArm` moves it before each servo
+    period to the tangent plane under the tool (`patch_pose`), as it turns the part's
+    slide axis to the normal there. Built at the approach's point of contact.
+    """
+    geom = (
+        f'type="box" size="{_v(PATCH_HALF)}" '
+        f'pos="{_v(-(radius + PATCH_HALF[2]) * surface.normal)}" '
+        f'quat="{_v(_quat_towards(surface.normal))}"'
+    )
+    return _Part("", _part_body(surface, timestep, surface.point, geom), _pair(surface, timestep))
+
+
+def _quat_towards(normal: npt.ArrayLike) -> np.ndarray:
+    """MuJoCo's (w, x, y, z) of the least rotation taking +z to the unit ``normal``."""
+    n = np.asarray(normal, dtype=float)
+    q = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), n).normalized()
+    return np.array([q.w, q.x, q.y, q.z])
+
+
+def patch_pose(
+    surface: MeshSurface, position: np.ndarray, body: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where the tangent patch goes for a tool point at ``position`` [m], base frame.
+
+    Returns the box's centre relative to the part body's rest position ``body`` [m] and
+    its quaternion (w, x, y, z). Past the part's open border (over a hole, off its edge)
+    cmffc's surface has no point under the tool, and the patch is put 1 m below the
+    body, out of reach, so that there is no contact there, as on cmffc's plant.
+    """
+    depth = surface.penetration(position)
+    normal = surface.surface_normal(position)
+    if not math.isfinite(depth):
+        return -1.0 * surface.normal, _quat_towards(surface.normal)
+    foot = position + depth * normal
+    centre = foot - (radius + PATCH_HALF[2]) * normal - body
+    return centre, _quat_towards(normal)
+
+
 #: The most samples along each side of the hfield a mesh part is resampled into.
 MESH_HFIELD_SAMPLES = 300
 
@@ -545,6 +601,7 @@ def mjcf(
     timestep: float = 1e-4,
     tool_radius: float = TOOL_RADIUS,
     seed: int = 0,
+    mesh: str = "patch",
 ) -> str:
     """The MuJoCo model (MJCF text) of ``robot`` and, if given, its workpiece.
 
@@ -554,6 +611,10 @@ def mjcf(
         timestep: MuJoCo's time step [s], > 0.
         tool_radius: the tool's contact sphere [m], > 0.
         seed: the random poses at which a tendon's coefficients are checked.
+        mesh: how a mesh part is given to MuJoCo, one of `MESH_CONTACTS`: ``"patch"``,
+            a box on the smooth surface's tangent plane under the tool, moved each
+            servo period by `MujocoArm`; ``"hfield"``, the part resampled as an hfield
+            (whose force spikes at its triangles' edges: docs/plants.md).
 
     Raises:
         ModelError: a joint or an inertia MuJoCo cannot take without changing the
@@ -562,6 +623,8 @@ def mjcf(
     """
     if not (math.isfinite(timestep) and timestep > 0):
         raise ConfigError(f"timestep = {timestep!r} s; it must be finite and > 0")
+    if mesh not in MESH_CONTACTS:
+        raise ConfigError(f"mujoco_mesh = {mesh!r}; it must be one of {', '.join(MESH_CONTACTS)}")
     model = robot.model
     joints, tendons = _repair(model, _joints(model), np.random.default_rng(seed))
     friction = robot.friction
@@ -598,7 +661,7 @@ def mjcf(
 
     arm = "".join(body(j) for j in children.get(0, []))
     asset, part, pair = (
-        _Part("", "", "") if surface is None else _part(surface, timestep, tool_radius)
+        _Part("", "", "") if surface is None else _part(surface, timestep, tool_radius, mesh)
     )
     tendon = "".join(
         f'<fixed name="inertia_{t.body}" armature="{_f(t.armature)}">'
@@ -705,6 +768,7 @@ class MujocoArm(ServoedArm):
         substeps: MuJoCo steps per servo period, ≥ 1 (its time step is
             ``dt / servo_substeps / substeps``).
         tool_radius: the tool's contact sphere [m].
+        mesh: how a mesh part is given to MuJoCo (`mjcf()`'s ``mesh``).
 
     Raises:
         ConfigError: MuJoCo is not installed, or the object cannot run on it.
@@ -724,12 +788,15 @@ class MujocoArm(ServoedArm):
         command_delay: int = 0,
         sensor_delay: int = 0,
         tool_radius: float = TOOL_RADIUS,
+        mesh: str = "patch",
     ) -> None:
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ConfigError(f"mujoco substeps = {substeps!r}; it must be a whole number >= 1")
         q_start = _start(robot, q0)
         timestep = dt / servo_substeps / substeps
-        self.mujoco = MujocoModel(robot, plane, timestep=timestep, tool_radius=tool_radius)
+        self.mujoco = MujocoModel(
+            robot, plane, timestep=timestep, tool_radius=tool_radius, mesh=mesh
+        )
         m, d = self.mujoco.model, self.mujoco.data
         mj = self.mujoco._mj
         d.qpos[self.mujoco.arm] = q_start
@@ -742,6 +809,16 @@ class MujocoArm(ServoedArm):
         self._part_axis = None if plane.flat else m.jnt_axis[part]  # a view: written below
         self._layered = plane.layer_depth is not None
         self._part_q, self._part_v = int(m.jnt_qposadr[part]), int(m.jnt_dofadr[part])
+        self._patch: MeshSurface | None = None
+        if isinstance(plane, MeshSurface) and mesh == "patch":
+            geom = mj.mj_name2id(m, mj.mjtObj.mjOBJ_GEOM, "part")
+            self._patch = plane
+            self._patch_pos, self._patch_quat = m.geom_pos[geom], m.geom_quat[geom]  # views
+            # MuJoCo's compiler marks a geom that starts unrotated in its body as turning
+            # with it (mjSAMEFRAME_BODYROT) and then reads no geom_quat: the patch turns
+            m.geom_sameframe[geom] = 0
+            self._patch_body = plane.point.copy()
+            self._tool_radius = tool_radius
         super().__init__(
             robot,
             plane,
@@ -759,7 +836,11 @@ class MujocoArm(ServoedArm):
         mj, m, d, arm = self.mujoco._mj, self.mujoco.model, self.mujoco.data, self.mujoco.arm
         friction = self._coulomb
         if self._part_axis is not None:  # the part gives along the normal where the tool is
-            self._part_axis[:] = self.plane.surface_normal(self.robot.pose(y[: self.joints])[:3, 3])
+            tool = self.robot.pose(y[: self.joints])[:3, 3]
+            self._part_axis[:] = self.plane.surface_normal(tool)
+            if self._patch is not None:  # and a mesh part's patch lies under the tool
+                pos, quat = patch_pose(self._patch, tool, self._patch_body, self._tool_radius)
+                self._patch_pos[:], self._patch_quat[:] = pos, quat
         for _ in range(self.integration_substeps):
             applied = tau
             if friction is not None:  # Coulomb only: the viscous part is the joints' damping
