@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -70,8 +71,20 @@ def test_the_scanned_part_of_the_height_field_example_is_what_its_script_writes(
 def test_the_cad_part_of_the_mesh_example_is_what_its_script_writes(tmp_path):
     pytest.importorskip("trimesh")
     run("mesh/make_part.py", cwd=tmp_path)
-    written = (tmp_path / "freeform-part.stl").read_bytes()
-    assert written == (EXAMPLES / "mesh" / "freeform-part.stl").read_bytes()
+
+    def triangles(path):  # a binary STL's facets: normal, three corners (float32)
+        record = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attr", "<u2")])
+        data = path.read_bytes()
+        count = int(np.frombuffer(data, "<u4", 1, 80)[0])
+        return np.frombuffer(data, record, count, 84)
+
+    written = triangles(tmp_path / "freeform-part.stl")
+    shipped = triangles(EXAMPLES / "mesh" / "freeform-part.stl")
+    assert written.size == shipped.size
+    # the corners exactly; the facet normals to float32's last bits (numpy's builds may
+    # differ in them: one facet's normal had y = -0.0 in one build and +0.0 in another)
+    assert np.array_equal(written["corners"], shipped["corners"])
+    np.testing.assert_allclose(written["normal"], shipped["normal"], rtol=0, atol=1e-6)
 
 
 def test_the_examples_import_from_cmffc_and_at_most_one_subpackage():
