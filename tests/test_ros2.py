@@ -6,6 +6,7 @@ loopback only, so that tests running side by side do not hear each other.
 
 from __future__ import annotations
 
+import itertools
 import os
 import random
 import subprocess
@@ -22,11 +23,18 @@ rclpy = pytest.importorskip("rclpy", reason="ROS 2 tests need cmffc[ros2] (Pytho
 CLI = [sys.executable, "-m", "cmffc.cli"]
 
 
+_DOMAINS = itertools.count(random.randrange(40))
+
+
 @pytest.fixture
 def domain(monkeypatch):
-    """A ROS domain of this test's own, on loopback, for it and the processes it starts."""
+    """A ROS domain of this test's own, on loopback, for it and the processes it starts.
+
+    Each worker takes its own 40 domains, one after the other, so that a test never
+    shares one with the previous test's processes while they end.
+    """
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
-    number = 1 + (int(worker or 0) * 37 + random.randrange(37)) % 100
+    number = 1 + (int(worker or 0) * 40 + next(_DOMAINS) % 40) % 200
     monkeypatch.setenv("ROS_DOMAIN_ID", str(number))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return number
@@ -355,3 +363,53 @@ def test_the_emulated_arm_follows_a_controller_node_written_from_the_ros_docs(tm
     wanted = built.robot.pose(target)[:3, 3]
     reached = np.array([log["actual_x"][-1], log["actual_y"][-1], log["actual_z"][-1]])
     np.testing.assert_allclose(reached, wanted, atol=1e-4)
+
+
+def test_the_contact_wrench_is_published_in_the_task_frame_with_the_frame_beside_it():
+    # in-process, with a node that keeps what is published: no DDS needed
+    from cmffc.cli.session import scenario_at
+    from cmffc.drivers.cycle import CorrectionLimits, CycleSettings
+    from cmffc.drivers.ros2.client import TASK_FRAME_ID, Ros2Cycle, _StatePublishers
+
+    class Kept:
+        def __init__(self):
+            self.messages = []
+
+        def publish(self, message):
+            self.messages.append(message)
+
+    class Node:
+        def __init__(self):
+            self.topics = {}
+
+        def create_publisher(self, kind, topic, depth):
+            return self.topics.setdefault(topic, Kept())
+
+    for case, frame_id in (("polish-sphere-ur5", TASK_FRAME_ID), ("cmffc-critical", "base")):
+        built = scenario_at(case, 0.004)
+        limits = CorrectionLimits(10.0, 10.0, 1000.0, 360.0)
+        cycle = Ros2Cycle(
+            built.controller, built.robot, built.q0, CycleSettings(0.004, "joint", limits),
+            lambda b=built: b.supervisor.normal, None, None,
+            lambda b=built: b.supervisor.task_rotation,
+        )  # fmt: skip
+        report = cycle.new_report()
+        base = np.array([1.0, -2.0, 3.0, 0.1, -0.2, 0.3])  # N, N·m in the base frame
+        cycle(0.0, built.q0, base)
+        node = Node()
+        _StatePublishers(node, cycle)(None, report)
+        wrench = node.topics["~/contact_wrench"].messages[-1]
+        task = node.topics["~/task_frame"].messages[-1]
+        assert wrench.header.frame_id == frame_id
+        assert task.header.frame_id == "base"
+        import pinocchio as pin
+
+        o = task.pose.orientation
+        axes = pin.Quaternion(o.w, o.x, o.y, o.z).toRotationMatrix()
+        expected = built.supervisor.task_rotation
+        np.testing.assert_allclose(axes, np.eye(3) if expected is None else expected, atol=1e-12)
+        f, t = wrench.wrench.force, wrench.wrench.torque
+        np.testing.assert_allclose(axes @ [f.x, f.y, f.z], base[:3], atol=1e-12)
+        np.testing.assert_allclose(axes @ [t.x, t.y, t.z], base[3:], atol=1e-12)
+        p = task.pose.position
+        np.testing.assert_allclose([p.x, p.y, p.z], built.robot.pose(built.q0)[:3, 3], atol=1e-9)

@@ -64,6 +64,7 @@ def _cmd_ros2(args: argparse.Namespace) -> int:
     ros_cycle = Ros2Cycle(
         built.controller, built.robot, built.q0, settings,
         lambda: built.supervisor.normal, targets, built.target_sink,
+        lambda: built.supervisor.task_rotation,
     )  # fmt: skip
     topics = _topics(args, args.force_sign)
     force_source = None

@@ -61,6 +61,9 @@ __all__ = [
 #: A wrench in one of these frames is in the robot's base frame.
 BASE_FRAMES = ("base", "base_link", "world")
 
+#: The ``frame_id`` of ``~/contact_wrench`` when it is given in the task frame.
+TASK_FRAME_ID = "cmffc_task"
+
 #: Joint states the stamps are checked over before the rate is judged.
 RATE_CHECK = 20
 
@@ -163,6 +166,9 @@ class Ros2Cycle(RobotCycle):
         normal: the outward normal to log the contact force along.
         targets: runtime targets; None: none.
         target_sink: what takes them.
+        task_frame: the task frame's axes in the base frame (columns, 3×3) at each cycle,
+            or None where they are the base frame's (``lambda:
+            built.supervisor.task_rotation``); ``~/contact_wrench`` is given in it.
     """
 
     def __init__(
@@ -174,6 +180,7 @@ class Ros2Cycle(RobotCycle):
         normal: Callable[[], np.ndarray] | None = None,
         targets: TargetFeed | None = None,
         target_sink: TargetTaking | None = None,
+        task_frame: Callable[[], np.ndarray | None] | None = None,
     ) -> None:
         kind = "cartesian" if controller.output == "cartesian" else "axis"
         if controller.output not in ("cartesian", "joint"):
@@ -185,6 +192,7 @@ class Ros2Cycle(RobotCycle):
         self.command_q = self.q0.copy()
         self._ik = robot.model.createData()
         self.last_wrench: np.ndarray | None = None
+        self.task_frame = task_frame
 
     def new_report(self) -> SessionReport:
         """Start a session: the logs, and the command at the start pose."""
@@ -547,7 +555,9 @@ class Ros2Session:
 class _StatePublishers:
     """What the node does, on its own topics (rqt, PlotJuggler, foxglove read them).
 
-    ``~/contact_wrench`` (``WrenchStamped``, base frame: the wrench the controller used),
+    ``~/contact_wrench`` (``WrenchStamped``: the wrench the controller used, in the task
+    frame, ``frame_id`` ``cmffc_task``, or ``base`` where the task frame is the base's),
+    ``~/task_frame`` (``PoseStamped``, base frame: the task frame's axes, at the tool point),
     ``~/command_pose`` (``PoseStamped``: the commanded tool pose), ``~/damping`` and
     ``~/selection`` (``Float64MultiArray``: the desired damping per axis, the selection S),
     ``~/status`` (``diagnostic_msgs/DiagnosticStatus``: the mode; the guard; the desired
@@ -562,6 +572,7 @@ class _StatePublishers:
         self.cycle = cycle
         self.types = (WrenchStamped, PoseStamped, Float64MultiArray, DiagnosticStatus, KeyValue)
         self.wrench = node.create_publisher(WrenchStamped, "~/contact_wrench", 10)
+        self.task = node.create_publisher(PoseStamped, "~/task_frame", 10)
         self.pose = node.create_publisher(PoseStamped, "~/command_pose", 10)
         self.damping = node.create_publisher(Float64MultiArray, "~/damping", 10)
         self.selection = node.create_publisher(Float64MultiArray, "~/selection", 10)
@@ -571,13 +582,27 @@ class _StatePublishers:
         wrench_type, pose_type, array_type, status_type, pair = self.types
         cycle, k = self.cycle, report.cycles - 1
         command = cycle.command
+        axes = None if cycle.task_frame is None else cycle.task_frame()
         wrench = wrench_type()
-        wrench.header.stamp, wrench.header.frame_id = stamp, "base"
+        wrench.header.stamp = stamp
+        wrench.header.frame_id = "base" if axes is None else TASK_FRAME_ID
         used = cycle.last_wrench
         if used is not None:
+            if axes is not None:  # base -> task: the axes' components
+                used = np.concatenate((axes.T @ used[:3], axes.T @ used[3:]))
             f, t = wrench.wrench.force, wrench.wrench.torque
             f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in used)
         self.wrench.publish(wrench)
+        task = pose_type()
+        task.header.stamp, task.header.frame_id = stamp, "base"
+        tool = report.position[k] if 0 <= k < report.t.size else np.zeros(3)
+        task.pose.position.x, task.pose.position.y, task.pose.position.z = (
+            float(v) for v in tool
+        )
+        x, y, z, w = pin.Quaternion(np.eye(3) if axes is None else axes).coeffs().tolist()
+        o = task.pose.orientation
+        o.x, o.y, o.z, o.w = x, y, z, w
+        self.task.publish(task)
         pose = pose_type()
         pose.header.stamp, pose.header.frame_id = stamp, "base"
         target = (
