@@ -77,7 +77,7 @@ def main() -> None:
     patch(inner, "_damping", "damping policy (Eq. 18)")
     patch(type(built.robot), "state", "Pinocchio pass (Robot.state)")
     patch(state_module.RobotState, "cartesian_inertia_diagonal", "Cartesian inertia Mx")
-    patch(state_module, "_checked_inverse", "inverse of M")
+    patch(state_module, "checked_inverse", "inverse of J")
     patch(cmffc_module, "compliance_step", "compliance model (Eqs. 19-20)")
     patch(spatial_module.CommandDifferences, "__call__", "differences (Eqs. 9-10)")
     for s in samples[:200]:

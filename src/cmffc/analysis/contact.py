@@ -277,8 +277,15 @@ def physical_peak_bound(
         delay: the loop's lag [s], ≥ 0: the sensor's and the command's delays.
     """
     a = np.array([[0.0, 1.0], [-stiffness / mass, -damping / mass]])
-    times = np.linspace(0.0, dt + delay, 201)
-    states = np.array([scipy.linalg.expm(a * t) @ np.array([0.0, speed]) for t in times])
+    samples = 201
+    # the free impact at 201 instants over the window: one exact step exp(A h) applied
+    # again and again (one matrix exponential instead of 201)
+    step = scipy.linalg.expm(a * ((dt + delay) / (samples - 1)))
+    states = np.empty((samples, 2))
+    state = np.array([0.0, speed])
+    for k in range(samples):
+        states[k] = state
+        state = step @ state
     force = stiffness * states[:, 0] + damping * states[:, 1]
     return float(np.max(np.maximum(force, 0.0)))
 

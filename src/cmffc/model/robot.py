@@ -29,8 +29,12 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from cmffc.exceptions import ConfigError, ModelError
-from cmffc.model.spatial import cartesian_error
-from cmffc.model.state import RobotState, cartesian_inertia_from, singularity_measure
+from cmffc.model.state import (
+    RobotState,
+    cartesian_inertia_from,
+    checked_inverse,
+    singularity_measure,
+)
 
 __all__ = [
     "JointFriction",
@@ -430,7 +434,18 @@ class Robot:
         Raises:
             SingularityError: ``q`` is too near a singular pose to invert J.
         """
-        state = self.state(q, np.zeros(self.n))
-        error = cartesian_error(position, rotation, state.pose)
-        result: np.ndarray = state.q + state.jacobian_inverse @ error
+        q = self._vec(q, "q")
+        model, data, fid = self.model, self.data, self._fid
+        # kinematics only: computeFrameJacobian runs the forward kinematics and places the
+        # tool frame (data.oMf), an eighth of computeAllTerms' cost (robot.state)
+        jacobian = pin.computeFrameJacobian(model, data, q, fid, _LWA)
+        tool = data.oMf[fid]
+        error = np.empty(6)
+        error[:3] = position - tool.translation
+        error[3:] = pin.log3(rotation @ tool.rotation.T)
+        if jacobian.shape[0] != jacobian.shape[1]:  # redundant: the state's consistent inverse
+            inverse = self.state(q, np.zeros(self.n)).jacobian_inverse
+        else:
+            inverse = checked_inverse(jacobian, q, self.singular_value_threshold)
+        result: np.ndarray = q + inverse @ error
         return result

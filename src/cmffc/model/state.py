@@ -14,7 +14,7 @@ import numpy as np
 from cmffc.exceptions import ModelError, SingularityError
 from cmffc.model._linalg import inverse
 
-__all__ = ["RobotState", "cartesian_inertia_from", "singularity_measure"]
+__all__ = ["RobotState", "cartesian_inertia_from", "checked_inverse", "singularity_measure"]
 
 
 def _singular_error(q: np.ndarray, measure: float, threshold: float, what: str) -> SingularityError:
@@ -43,7 +43,17 @@ def singularity_measure(jacobian: np.ndarray) -> float:
     return float(1.0 / np.sqrt(np.sum(sigma**-2)))
 
 
-def _checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np.ndarray:
+def checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np.ndarray:
+    r"""$J^{-1}$ of a square tool Jacobian, refused near a singularity.
+
+    Args:
+        jacobian: the 6×6 tool Jacobian (m/rad rows, then dimensionless).
+        q: the pose [rad], only to report it in an error.
+        threshold: smallest `singularity_measure()` accepted ($1/\lVert J^{-1}\rVert_F$).
+
+    Raises:
+        SingularityError: the measure is below ``threshold``, or J is exactly singular.
+    """
     j_inv = inverse(jacobian)
     if j_inv is None:
         raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
@@ -76,7 +86,7 @@ def cartesian_inertia_from(
         SingularityError: the singularity measure of ``jacobian`` is below ``threshold``.
     """
     if jacobian.shape[0] == jacobian.shape[1]:
-        return _mx_from_inverse(_checked_inverse(jacobian, q, threshold), inertia)
+        return _mx_from_inverse(checked_inverse(jacobian, q, threshold), inertia)
     measure = singularity_measure(jacobian)
     if not measure >= threshold:
         raise _singular_error(q, measure, threshold, "the Cartesian inertia")
@@ -162,7 +172,7 @@ class RobotState:
             if n < rows:
                 raise ModelError(f"the tool's six axes need at least 6 joints; this arm has {n}")
             if n == rows:
-                self._jacobian_inverse = _checked_inverse(
+                self._jacobian_inverse = checked_inverse(
                     self.jacobian, self.q, self.singular_value_threshold
                 )
             else:
