@@ -75,7 +75,7 @@ def test_a_lock_step_press_over_ros_2_reproduces_the_simulator(tmp_path, domain)
     assert code == 0, out
     assert "late 0," in emulator.stdout
     reference = simulated("cmffc-critical", 250.0, 2.5)
-    assert data["contact_force"].size == reference.size
+    assert data["contact_force"].size == reference.size, emulator.stdout + out
     # doubles travel as they are: the IK to 1e-12 is all that differs
     assert np.max(np.abs(data["contact_force"] - reference)) < 1e-4
     assert reference.max() > 0.5
@@ -256,8 +256,12 @@ def test_the_node_says_what_it_does_and_takes_targets_on_its_own_topics(tmp_path
     assert np.mean(forces[-50:]) > 1.3
     modes = {s.message for s in statuses}
     assert {"approach", "force"} <= modes
-    # the wrench the controller used is the arm's, along -x
-    assert min(used) == pytest.approx(-max(arm.forces), rel=1e-9)
+    # the wrench the controller used is the arm's, along -x: each one published is one
+    # the arm sent (the last few may still be on their way when the arm closes)
+    sent = -np.array(arm.forces)
+    assert len(used) > 0.9 * len(sent)
+    assert all(np.min(np.abs(sent - value)) <= 1e-9 * max(1.0, abs(value)) for value in used)
+    assert min(used) == pytest.approx(sent.min(), rel=0.01)
 
 
 def test_a_node_that_stops_publishing_joint_states_ends_the_session(tmp_path, domain):

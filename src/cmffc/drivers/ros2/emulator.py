@@ -43,6 +43,10 @@ from cmffc.world.surfaces import Surface
 __all__ = ["Ros2Emulator", "Ros2EmulatorReport", "Ros2EmulatorSettings"]
 
 
+#: How long [s] the arm waits for the controller to take its wrench before it starts anyway.
+WRENCH_GRACE = 1.0
+
+
 @dataclass(frozen=True)
 class Ros2EmulatorSettings:
     """How the emulated arm behaves.
@@ -239,15 +243,28 @@ class _Session:
             self._arrived = time.perf_counter()
 
     def wait_for_controller(self) -> None:
-        """Wait until the controller's node listens to the states and commands the arm."""
+        """Wait until the controller's node listens to the states and commands the arm.
+
+        The states' and the wrench's publishers must each have matched the controller's
+        subscription (``get_subscription_count``: matched readers, not only the graph's
+        names), or the first messages can go to nobody: a lock-step controller then waits
+        for the first cycle's wrench forever. A controller that takes its force elsewhere
+        (``--force-source udp:``) never subscribes to the wrench; after a second without
+        one the arm starts anyway.
+        """
         st = self.emulator.settings
-        deadline = time.perf_counter() + st.wait_first
+        start = time.perf_counter()
+        deadline = start + st.wait_first
         topics = st.topics
         while time.perf_counter() < deadline:
             self.executor.spin_once(timeout_sec=0.02)
             if (
-                self.node.count_subscribers(topics.joint_states) >= 1
+                self.states.get_subscription_count() >= 1
                 and self.node.count_publishers(topics.command) >= 1
+                and (
+                    self.wrenches.get_subscription_count() >= 1
+                    or time.perf_counter() - start > WRENCH_GRACE
+                )
             ):
                 return
             if STOP.requested:
