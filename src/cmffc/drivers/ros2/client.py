@@ -596,9 +596,7 @@ class _StatePublishers:
         task = pose_type()
         task.header.stamp, task.header.frame_id = stamp, "base"
         tool = report.position[k] if 0 <= k < report.t.size else np.zeros(3)
-        task.pose.position.x, task.pose.position.y, task.pose.position.z = (
-            float(v) for v in tool
-        )
+        task.pose.position.x, task.pose.position.y, task.pose.position.z = (float(v) for v in tool)
         x, y, z, w = pin.Quaternion(np.eye(3) if axes is None else axes).coeffs().tolist()
         o = task.pose.orientation
         o.x, o.y, o.z, o.w = x, y, z, w
