@@ -176,7 +176,11 @@ def test_broken_scenario_files_give_a_config_error_or_a_valid_scenario(data):
     except ConfigError as e:
         message = str(e)
     if message and "fuzz.toml" not in message:
-        assert any(word in message for word in ("approach", "q0_deg", "safety", "servo", "robot"))
+        # a refusal at build time names what to change: a scenario key (found by
+        # hypothesis: object.direction = [0, 0, 1] is refused naming
+        # controller.force_axes and object.direction)
+        keys = [f"{name}." for name in doc] + ["approach", "q0_deg", "safety", "servo", "robot"]
+        assert any(word in message for word in keys), message
 
 
 def test_ctrl_c_leaves_no_output_that_looks_complete(tmp_path, monkeypatch, capsys):
@@ -321,3 +325,15 @@ def test_a_new_shape_drops_the_old_shapes_keys_but_not_those_given_with_it():
     assert circle.path.speed == spec.path.speed  # the keys both shapes have are kept
     with pytest.raises(ConfigError, match=r"path\.length: unknown key of path\.shape"):
         spec.replace({"path.shape": "circle", "path.radius": 0.04, "path.length": 0.1})
+
+
+def test_an_object_normal_off_the_force_axes_is_refused_naming_the_keys():
+    # the draw with which hypothesis found the fuzz test's list of key words too short
+    import tomllib
+
+    import tomli_w
+
+    doc = tomllib.loads(BASE)
+    doc["object"]["direction"] = [0.0, 0.0, 1.0]
+    with pytest.raises(ConfigError, match=r"controller\.force_axes.*object\.direction"):
+        build(loads(tomli_w.dumps(doc), "fuzz.toml"))
