@@ -34,6 +34,7 @@ from cmffc.control.damping import ConstantDamping, DampingPolicy, PolicySample, 
 from cmffc.control.supervisor import Phase, Supervisor
 from cmffc.control.types import Command, Diagnostics, Output, Sample, reading
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.robot import Robot
 from cmffc.model.spatial import CartesianReference, CommandDifferences, JointReference
 
@@ -83,6 +84,10 @@ def compliance_step(
     phi, gamma = discretise(damping, stiffness, dt)
     result: np.ndarray = phi * previous + gamma * u
     return result
+
+
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
 
 
 def _rotation6(rotation: np.ndarray) -> np.ndarray:
@@ -276,6 +281,23 @@ class CartesianCmffc(_CmffcBase):
         damping = self._damping(phase, sample, wrench)
         stiffness = self.policy.model_stiffness(self.gains, phase.selection)
         r = sup.task_rotation
+        desired = phase.desired
+        kernel = compiled_kernel("cartesian_command")
+        if kernel is not None:  # the same arithmetic as below, in one compiled call
+            d = self._differences
+            offset, position, rotation, velocity, acceleration = kernel(
+                self._offset, wrench, sup.desired_wrench, phase.selection, self.force_gain,
+                damping, stiffness, self.dt, _EYE3 if r is None else r, r is not None,
+                desired.position, desired.rotation, d.position, d.rotation, d.velocity,
+            )  # fmt: skip
+            d.rebase(position, rotation, velocity, copy=False)
+            self._previous_offset = self._offset[:3].copy()
+            self._offset, self._desired = offset, desired
+            return self._command(
+                phase,
+                damping,
+                cartesian=CartesianReference(position, rotation, velocity, acceleration),
+            )
         if r is None:
             u = self._model_input(phase, wrench)
             offset = compliance_step(self._offset, u, damping, stiffness, self.dt)
@@ -284,7 +306,6 @@ class CartesianCmffc(_CmffcBase):
             u = self._model_input(phase, block.T @ wrench, block.T @ sup.desired_wrench)
             local = compliance_step(block.T @ self._offset, u, damping, stiffness, self.dt)
             offset = block @ local
-        desired = phase.desired
         position = desired.position + offset[:3]
         rotation = pin.exp3(offset[3:]) @ desired.rotation
         velocity, acceleration = self._differences(position, rotation)

@@ -13,6 +13,7 @@ import numpy as np
 
 from cmffc.exceptions import ModelError, SingularityError
 from cmffc.model._linalg import inverse
+from cmffc.model.kernels import active as compiled_kernel
 
 __all__ = ["RobotState", "cartesian_inertia_from", "checked_inverse", "singularity_measure"]
 
@@ -54,6 +55,14 @@ def checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np
     Raises:
         SingularityError: the measure is below ``threshold``, or J is exactly singular.
     """
+    kernel = compiled_kernel("jacobian_inverse")
+    if kernel is not None:  # the inverse and its measure in one compiled call
+        j_inv, measure = kernel(jacobian)
+        if measure == 0.0:
+            raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
+        if not measure >= threshold:
+            raise _singular_error(q, measure, threshold, "inverting the Jacobian")
+        return j_inv  # type: ignore[no-any-return]
     j_inv = inverse(jacobian)
     if j_inv is None:
         raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
@@ -189,6 +198,9 @@ class RobotState:
         """
         if self._mx is None and self.jacobian.shape[0] == self.jacobian.shape[1]:
             j_inv = self.jacobian_inverse
+            kernel = compiled_kernel("inertia_diagonal")
+            if kernel is not None:
+                return kernel(j_inv, self.inertia)  # type: ignore[no-any-return]
             diagonal: np.ndarray = (j_inv * (self.inertia @ j_inv)).sum(axis=0)
             return diagonal
         return np.diag(self.cartesian_inertia).copy()

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.robot import Robot, RobotState
 from cmffc.model.spatial import CartesianReference, JointReference, cartesian_error
 from cmffc.validation import positive_gains
@@ -67,6 +68,13 @@ class ResolvedAcceleration:
 
     def torque(self, ref: CartesianReference, state: RobotState) -> np.ndarray:
         """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
+        kernel = compiled_kernel("servo_torque") if state.q.size == 6 else None
+        if kernel is not None:  # the same arithmetic as below, in one compiled call
+            return kernel(  # type: ignore[no-any-return]
+                ref.position, ref.rotation, ref.velocity, ref.acceleration, state.pose,
+                state.velocity, state.jacobian_dot_qdot, state.inertia,
+                state.jacobian_inverse, state.coriolis, state.gravity, self.kp, self.kv,
+            )  # fmt: skip
         err = cartesian_error(ref.position, ref.rotation, state.pose)
         acc = ref.acceleration + self.kv * (ref.velocity - state.velocity) + self.kp * err
         acc -= state.jacobian_dot_qdot

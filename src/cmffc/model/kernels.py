@@ -1,0 +1,453 @@
+r"""Compiled kernels for the controller's hot path, and the switch between them and numpy.
+
+A controller sample makes dozens of numpy calls on 3- and 6-vectors and 6×6 matrices, and
+each costs about a microsecond of Python-level overhead whatever its size. The kernels
+here do the same arithmetic in one compiled call each, with numba:
+
+* ``cartesian_command``: Eq. (6)'s step in the task frame (the model input, the exact
+  discretisation of Eqs. 19-20, the offset rotated back), the command pose and its
+  differences, Eqs. (9)-(10);
+* ``jacobian_inverse``: $J^{-1}$ of a 6×6 Jacobian by Gauss-Jordan elimination with partial
+  pivoting, with cmffc's singularity measure $1/\lVert J^{-1}\rVert_F$;
+* ``inertia_diagonal``: the diagonal of $M_x = J^{-T} M J^{-1}$ from $J^{-1}$ and M;
+* ``servo_torque``: the resolved-acceleration servo of Eq. (8) for a 6-joint arm, which
+  a simulation runs at every servo step.
+
+numba is optional (``pip install 'cmffc[fast]'``). Without it, or with the backend set to
+``"python"``, cmffc runs the numpy code these kernels replace, which stays the reference:
+the tests hold the two to 1e-12 (see docs/benchmarks.md for what each saves).
+
+The backend is chosen by the environment variable ``CMFFC_KERNELS`` (``auto``, the
+default: numba when it is installed; ``numba``; ``python``) or by `use()`. The first use of
+a kernel in a process compiles it, or loads it from numba's cache (about 0.5 s with
+numba's import); numba is never imported by ``import cmffc``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Literal
+
+import numpy as np
+
+from cmffc.exceptions import ConfigError
+
+__all__ = [
+    "BACKENDS",
+    "active",
+    "backend",
+    "python_source",
+    "use",
+]
+
+Backend = Literal["auto", "numba", "python"]
+BACKENDS: tuple[str, ...] = ("auto", "numba", "python")
+
+#: Below this rotation angle [rad] exp and log use their Taylor series (as Pinocchio does).
+_SMALL_ANGLE = 1e-4
+
+
+# --------------------------------------------------------------------------------------
+# The kernels' source, in the subset of Python numba compiles. Run uncompiled (the
+# ``python_source`` of each), they give the same numbers, slowly: the tests use that to
+# check the source itself where numba is not installed.
+# --------------------------------------------------------------------------------------
+
+
+def _exp3(w0: float, w1: float, w2: float, out: np.ndarray) -> None:
+    """Rodrigues' formula: the rotation matrix of the rotation vector w [rad] into ``out``."""
+    t2 = w0 * w0 + w1 * w1 + w2 * w2
+    if t2 < _SMALL_ANGLE * _SMALL_ANGLE:
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0  # sin t / t
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0  # (1 - cos t) / t^2
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        h = math.sin(0.5 * t)
+        b = 2.0 * h * h / t2
+    out[0, 0] = 1.0 - b * (w1 * w1 + w2 * w2)
+    out[1, 1] = 1.0 - b * (w0 * w0 + w2 * w2)
+    out[2, 2] = 1.0 - b * (w0 * w0 + w1 * w1)
+    out[0, 1] = b * w0 * w1 - a * w2
+    out[1, 0] = b * w0 * w1 + a * w2
+    out[0, 2] = b * w0 * w2 + a * w1
+    out[2, 0] = b * w0 * w2 - a * w1
+    out[1, 2] = b * w1 * w2 - a * w0
+    out[2, 1] = b * w1 * w2 + a * w0
+
+
+def _log3(r: np.ndarray, out: np.ndarray, at: int) -> None:
+    """The rotation vector [rad] of the rotation matrix ``r`` into ``out[at:at + 3]``.
+
+    The angle is atan2(sin, cos) of the skew and trace parts, so that no digits are lost
+    near 0 (where acos would lose them); near π the axis comes from the symmetric part.
+    """
+    v0 = 0.5 * (r[2, 1] - r[1, 2])
+    v1 = 0.5 * (r[0, 2] - r[2, 0])
+    v2 = 0.5 * (r[1, 0] - r[0, 1])
+    c = 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)
+    c = min(1.0, max(-1.0, c))
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    t = math.atan2(s, c)
+    if c > 0.0 or s > 1e-6:
+        factor = 1.0 + t * t / 6.0 + 7.0 * t**4 / 360.0 if t < _SMALL_ANGLE else t / s
+        out[at], out[at + 1], out[at + 2] = factor * v0, factor * v1, factor * v2
+        return
+    # near pi: (R + R^T)/2 - c I = (1 - c) a a^T; its largest diagonal gives the axis a
+    d0, d1, d2 = r[0, 0] - c, r[1, 1] - c, r[2, 2] - c
+    k = 0 if d0 >= d1 and d0 >= d2 else (1 if d1 >= d2 else 2)
+    scale = math.sqrt(max(r[k, k] - c, 0.0) * (1.0 - c))
+    a0 = (0.5 * (r[0, k] + r[k, 0]) - (c if k == 0 else 0.0)) / scale
+    a1 = (0.5 * (r[1, k] + r[k, 1]) - (c if k == 1 else 0.0)) / scale
+    a2 = (0.5 * (r[2, k] + r[k, 2]) - (c if k == 2 else 0.0)) / scale
+    if a0 * v0 + a1 * v1 + a2 * v2 < 0.0:  # the skew part, however small, says the sense
+        a0, a1, a2 = -a0, -a1, -a2
+    out[at], out[at + 1], out[at + 2] = t * a0, t * a1, t * a2
+
+
+def _cartesian_command(
+    offset: np.ndarray,
+    wrench: np.ndarray,
+    desired_wrench: np.ndarray,
+    selection: np.ndarray,
+    force_gain: np.ndarray,
+    damping: np.ndarray,
+    stiffness: np.ndarray,
+    dt: float,
+    rotation: np.ndarray,
+    rotated: bool,
+    desired_position: np.ndarray,
+    desired_rotation: np.ndarray,
+    last_position: np.ndarray,
+    last_rotation: np.ndarray,
+    last_velocity: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    r"""One Cartesian CMFFC sample from the model input to the command's differences.
+
+    Args:
+        offset: X(k-1), the command's offset from the desired pose (translation [m];
+            rotation vector [rad]), base frame, (6,).
+        wrench: the measured wrench F [N; N·m], base frame, (6,).
+        desired_wrench: $F_d$ [N; N·m], base frame, (6,).
+        selection: S per model axis, in [0, 1], (6,).
+        force_gain: $K_f$ per model axis, (6,).
+        damping: $\tilde B_d$ per model axis [N·s/m; N·m·s/rad], (6,).
+        stiffness: $K_d$ per model axis [N/m; N·m/rad], (6,).
+        dt: sampling time [s].
+        rotation: the task frame's rotation (the model's axes in the base frame); read
+            only when ``rotated``.
+        rotated: whether the model runs along the task frame's axes.
+        desired_position: the desired tool point $x_d(k)$ [m], base frame, (3,).
+        desired_rotation: the desired tool orientation, 3×3.
+        last_position: the command of sample k-1 [m], (3,).
+        last_rotation: its orientation, 3×3.
+        last_velocity: its velocity [m/s; rad/s], (6,).
+
+    Returns:
+        ``(offset, position, rotation, velocity, acceleration)`` of sample k: X(k) (6,),
+        the command $x_d + X$ [m] and $e^{X_\omega} R_d$, and Eqs. (9)-(10) [m/s; rad/s],
+        [m/s²; rad/s²], each a new array.
+    """
+    w = np.empty(6)
+    fd = np.empty(6)
+    x = np.empty(6)
+    if rotated:  # into the task frame: diag(R, R)^T times each 6-vector
+        for half in range(0, 6, 3):
+            for i in range(3):
+                sw = 0.0
+                sf = 0.0
+                sx = 0.0
+                for j in range(3):
+                    rji = rotation[j, i]
+                    sw += rji * wrench[half + j]
+                    sf += rji * desired_wrench[half + j]
+                    sx += rji * offset[half + j]
+                w[half + i], fd[half + i], x[half + i] = sw, sf, sx
+    else:
+        for i in range(6):
+            w[i], fd[i], x[i] = wrench[i], desired_wrench[i], offset[i]
+    local = np.empty(6)
+    for i in range(6):
+        s = selection[i]
+        u = s * w[i] + (1.0 - s) * force_gain[i] * (w[i] - fd[i])
+        b, k = damping[i], stiffness[i]
+        a = k / b * dt
+        phi = math.exp(-a)
+        gamma = dt / b * (-math.expm1(-a) / a if a > 0.0 else 1.0)
+        local[i] = phi * x[i] + gamma * u
+    new_offset = np.empty(6)
+    if rotated:  # back to the base frame
+        for half in range(0, 6, 3):
+            for i in range(3):
+                acc = 0.0
+                for j in range(3):
+                    acc += rotation[i, j] * local[half + j]
+                new_offset[half + i] = acc
+    else:
+        for i in range(6):
+            new_offset[i] = local[i]
+    position = np.empty(3)
+    for i in range(3):
+        position[i] = desired_position[i] + new_offset[i]
+    turn = np.empty((3, 3))
+    _exp3(new_offset[3], new_offset[4], new_offset[5], turn)
+    command_rotation = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            command_rotation[i, j] = (
+                turn[i, 0] * desired_rotation[0, j]
+                + turn[i, 1] * desired_rotation[1, j]
+                + turn[i, 2] * desired_rotation[2, j]
+            )
+    step = np.empty((3, 3))  # R(k) R(k-1)^T
+    for i in range(3):
+        for j in range(3):
+            step[i, j] = (
+                command_rotation[i, 0] * last_rotation[j, 0]
+                + command_rotation[i, 1] * last_rotation[j, 1]
+                + command_rotation[i, 2] * last_rotation[j, 2]
+            )
+    velocity = np.empty(6)
+    for i in range(3):
+        velocity[i] = (position[i] - last_position[i]) / dt
+    _log3(step, velocity, 3)
+    for i in range(3, 6):
+        velocity[i] = velocity[i] / dt
+    acceleration = np.empty(6)
+    for i in range(6):
+        acceleration[i] = (velocity[i] - last_velocity[i]) / dt
+    return new_offset, position, command_rotation, velocity, acceleration
+
+
+def _jacobian_inverse(jacobian: np.ndarray) -> tuple[np.ndarray, float]:
+    r"""$J^{-1}$ of a square Jacobian and the singularity measure $1/\lVert J^{-1}\rVert_F$.
+
+    Gauss-Jordan elimination with partial pivoting. The measure is 0.0 where J is exactly
+    singular or the inverse overflows (the inverse is then meaningless).
+    """
+    n = jacobian.shape[0]
+    m = jacobian.copy()
+    inv = np.zeros((n, n))
+    for i in range(n):
+        inv[i, i] = 1.0
+    for c in range(n):
+        p = c
+        best = abs(m[c, c])
+        for r in range(c + 1, n):
+            if abs(m[r, c]) > best:
+                best, p = abs(m[r, c]), r
+        if best == 0.0:
+            return inv, 0.0
+        if p != c:
+            for j in range(n):
+                m[c, j], m[p, j] = m[p, j], m[c, j]
+                inv[c, j], inv[p, j] = inv[p, j], inv[c, j]
+        d = 1.0 / m[c, c]
+        for j in range(n):
+            m[c, j] *= d
+            inv[c, j] *= d
+        for r in range(n):
+            if r != c:
+                f = m[r, c]
+                if f != 0.0:
+                    for j in range(n):
+                        m[r, j] -= f * m[c, j]
+                        inv[r, j] -= f * inv[c, j]
+    total = 0.0
+    for i in range(n):
+        for j in range(n):
+            total += inv[i, j] * inv[i, j]
+    if not (total > 0.0 and total < math.inf):
+        return inv, 0.0
+    return inv, 1.0 / math.sqrt(total)
+
+
+def _inertia_diagonal(j_inv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    r"""The diagonal of $M_x = J^{-T} M J^{-1}$ [kg; kg·m²] from $J^{-1}$ (n×6) and M (n×n).
+
+    $M_{xi} = c_i^T M c_i$ with $c_i$ the i-th column of $J^{-1}$.
+    """
+    n, cols = j_inv.shape
+    out = np.empty(cols)
+    for i in range(cols):
+        total = 0.0
+        for r in range(n):
+            row = 0.0
+            for j in range(n):
+                row += inertia[r, j] * j_inv[j, i]
+            total += j_inv[r, i] * row
+        out[i] = total
+    return out
+
+
+def _servo_torque(
+    ref_position: np.ndarray,
+    ref_rotation: np.ndarray,
+    ref_velocity: np.ndarray,
+    ref_acceleration: np.ndarray,
+    pose: np.ndarray,
+    velocity: np.ndarray,
+    jacobian_dot_qdot: np.ndarray,
+    inertia: np.ndarray,
+    j_inv: np.ndarray,
+    coriolis: np.ndarray,
+    gravity: np.ndarray,
+    kp: np.ndarray,
+    kv: np.ndarray,
+) -> np.ndarray:
+    r"""The resolved-acceleration servo of Eq. (8) for a 6-joint arm [N·m], (6,).
+
+    $\tau = M J^{-1}\{\ddot x_c + K_v(\dot x_c - \dot x) + K_p e - \dot J\dot q\} + H + G$
+    with $e$ = (position error [m]; $\log(R_c R^T)$ [rad]), all in the base frame.
+
+    Args:
+        ref_position: the command's tool point [m], (3,).
+        ref_rotation: its orientation, 3×3.
+        ref_velocity: its twist [m/s; rad/s], (6,).
+        ref_acceleration: its acceleration [m/s²; rad/s²], (6,).
+        pose: the measured tool pose, 4×4 [m].
+        velocity: the measured tool twist [m/s; rad/s], (6,).
+        jacobian_dot_qdot: $\dot J\dot q$ [m/s²; rad/s²], (6,).
+        inertia: M(q), 6×6 [kg·m²].
+        j_inv: $J^{-1}$, 6×6.
+        coriolis: H(q, q̇) [N·m], (6,).
+        gravity: G(q) [N·m], (6,).
+        kp: position gains per axis [1/s²], (6,).
+        kv: velocity gains per axis [1/s], (6,).
+    """
+    err = np.empty(6)
+    for i in range(3):
+        err[i] = ref_position[i] - pose[i, 3]
+    turn = np.empty((3, 3))  # R_c R^T
+    for i in range(3):
+        for j in range(3):
+            turn[i, j] = (
+                ref_rotation[i, 0] * pose[j, 0]
+                + ref_rotation[i, 1] * pose[j, 1]
+                + ref_rotation[i, 2] * pose[j, 2]
+            )
+    _log3(turn, err, 3)
+    acc = np.empty(6)
+    for i in range(6):
+        acc[i] = (
+            ref_acceleration[i] + kv[i] * (ref_velocity[i] - velocity[i]) + kp[i] * err[i]
+        ) - jacobian_dot_qdot[i]
+    joint = np.empty(6)
+    for i in range(6):
+        total = 0.0
+        for j in range(6):
+            total += j_inv[i, j] * acc[j]
+        joint[i] = total
+    tau = np.empty(6)
+    for i in range(6):
+        total = 0.0
+        for j in range(6):
+            total += inertia[i, j] * joint[j]
+        tau[i] = total + coriolis[i] + gravity[i]
+    return tau
+
+
+# --------------------------------------------------------------------------------------
+# The switch
+# --------------------------------------------------------------------------------------
+
+_SOURCES = {
+    "cartesian_command": _cartesian_command,
+    "jacobian_inverse": _jacobian_inverse,
+    "inertia_diagonal": _inertia_diagonal,
+    "servo_torque": _servo_torque,
+}
+_compiled: dict[str, Any] | None = None
+_chosen: str | None = None
+
+
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def use(name: Backend | str) -> str:
+    """Choose the kernels' backend for this process: ``auto``, ``numba`` or ``python``.
+
+    Returns the backend now in use (``numba`` or ``python``; ``auto`` resolves to numba
+    when it is installed).
+
+    Raises:
+        ConfigError: ``name`` is not one of `BACKENDS`, or ``numba`` is asked for and
+            numba is not installed.
+    """
+    global _chosen
+    if name not in BACKENDS:
+        raise ConfigError(
+            f"kernel backend {name!r} (CMFFC_KERNELS or kernels.use); use one of {BACKENDS}"
+        )
+    if name == "auto":
+        name = "numba" if _numba_available() else "python"
+    elif name == "numba" and not _numba_available():
+        raise ConfigError(
+            "kernel backend 'numba' asked for (CMFFC_KERNELS or kernels.use), but numba is "
+            "not installed: pip install 'cmffc[fast]', or use 'python' or 'auto'"
+        )
+    _chosen = name
+    return name
+
+
+def backend() -> str:
+    """The backend in use: ``numba`` or ``python`` (first call: from ``CMFFC_KERNELS``)."""
+    if _chosen is None:
+        return use(os.environ.get("CMFFC_KERNELS", "auto").strip().lower() or "auto")
+    return _chosen
+
+
+def _kernels() -> dict[str, Any]:
+    global _compiled
+    if _compiled is None:
+        import numba
+
+        # error_model="numpy": a division by zero gives inf or NaN, as the numpy code does,
+        # and the safety guard reports the non-finite command, instead of raising midway
+        jit = numba.njit(cache=True, error_model="numpy", nogil=True)
+        # the kernels call these helpers: compiled, they take their place for good (numba
+        # reads a kernel's globals whenever it compiles it for new argument types)
+        globals().update({"_exp3": jit(_exp3), "_log3": jit(_log3)})
+        _compiled = {name: jit(source) for name, source in _SOURCES.items()}
+        for kernel in _compiled.values():  # compile (or load from the cache) now
+            _warm(kernel)
+    return _compiled
+
+
+def _warm(kernel: Any) -> None:
+    eye = np.eye(3)
+    six, square = np.zeros(6), np.eye(6)
+    if kernel.py_func is _cartesian_command:
+        kernel(six, six, six, six, six + 1, six + 1, six, 0.01, eye, True, np.zeros(3), eye,
+               np.zeros(3), eye, six)  # fmt: skip
+        kernel(six, six, six, six, six + 1, six + 1, six, 0.01, eye, False, np.zeros(3), eye,
+               np.zeros(3), eye, six)  # fmt: skip
+    elif kernel.py_func is _jacobian_inverse:
+        kernel(square)
+    elif kernel.py_func is _servo_torque:
+        pose = np.eye(4)
+        kernel(np.zeros(3), eye, six, six, pose, six, six, square, square, six, six, six, six)
+    else:
+        kernel(square, square)
+
+
+def active(name: str) -> Any | None:
+    """The compiled kernel ``name`` if the numba backend is in use, else None.
+
+    A caller runs its numpy code when it gets None: that code is the reference the
+    kernel is held to.
+    """
+    if backend() != "numba":
+        return None
+    return _kernels()[name]
+
+
+def python_source(name: str) -> Any:
+    """A kernel's source as a plain Python function (slow; for the tests)."""
+    return _SOURCES[name]

@@ -1,0 +1,237 @@
+"""The compiled kernels (cmffc.model.kernels) against the numpy code they replace.
+
+The numpy code is the reference: the kernels must give its numbers to 1e-12 relative,
+call by call and over whole runs, and where numba is missing the kernels' own source is
+still checked, run as plain Python.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from tests.conftest import assert_close, random_poses
+
+import cmffc
+from cmffc.control.cmffc import compliance_step
+from cmffc.exceptions import ConfigError, SingularityError
+from cmffc.model import CartesianReference, RobotState, kernels
+from cmffc.model.robots import puma560
+from cmffc.model.state import checked_inverse, singularity_measure
+from cmffc.sim.servo import ResolvedAcceleration
+
+EPS = float(np.finfo(float).eps)
+numba_installed = kernels._numba_available()
+needs_numba = pytest.mark.skipif(not numba_installed, reason="numba is not installed")
+
+
+@pytest.fixture
+def backend_restored() -> Iterator[None]:
+    before = kernels.backend()
+    yield
+    kernels.use(before)
+
+
+def _implementations() -> list[object]:
+    """The kernel sources as plain Python, and compiled where numba is installed."""
+    found: list[object] = ["source"]
+    if numba_installed:
+        found.append("numba")
+    return found
+
+
+def _kernel(name: str, how: object):
+    if how == "source":
+        return kernels.python_source(name)
+    kernels.use("numba")
+    compiled = kernels.active(name)
+    assert compiled is not None
+    return compiled
+
+
+def _reference_command(offset, wrench, fd, s, kf, b, kd, dt, r, dp, dr, lp, lr, lv):
+    """CartesianCmffc.step's numpy path (Eq. 6 in the task frame, Eqs. 9-10)."""
+    if r is None:
+        u = s * wrench + (1.0 - s) * kf * (wrench - fd)
+        new = compliance_step(offset, u, b, kd, dt)
+    else:
+        block = np.zeros((6, 6))
+        block[:3, :3] = block[3:, 3:] = r
+        w = block.T @ wrench
+        u = s * w + (1.0 - s) * kf * (w - block.T @ fd)
+        new = block @ compliance_step(block.T @ offset, u, b, kd, dt)
+    position = dp + new[:3]
+    rotation = pin.exp3(new[3:]) @ dr
+    velocity = np.r_[(position - lp) / dt, pin.log3(rotation @ lr.T) / dt]
+    return new, position, rotation, velocity, (velocity - lv) / dt
+
+
+def _draw(rng: np.random.Generator, rotated: bool):
+    s = rng.integers(0, 2, 6).astype(float)
+    stiffness = rng.uniform(0.0, 1e4, 6) * (rng.random(6) > 0.2)  # Kd = 0: the integrator
+    desired_rotation = pin.exp3(rng.normal(size=3))
+    return (
+        rng.normal(size=6) * 1e-3,
+        rng.normal(size=6) * 10.0,
+        rng.normal(size=6) * 5.0,
+        s,
+        rng.uniform(0.1, 2.0, 6),
+        rng.uniform(10.0, 3000.0, 6),
+        stiffness,
+        0.01,
+        pin.exp3(rng.normal(size=3)) if rotated else None,
+        rng.normal(size=3),
+        desired_rotation,
+        rng.normal(size=3),
+        pin.exp3(rng.normal(size=3) * 1e-3) @ desired_rotation,
+        rng.normal(size=6) * 1e-2,
+    )
+
+
+@pytest.mark.parametrize("how", _implementations())
+@pytest.mark.parametrize("rotated", [False, True])
+def test_cartesian_command_matches_the_numpy_step(how, rotated, rng, backend_restored) -> None:
+    kernel = _kernel("cartesian_command", how)
+    for _ in range(40 if how == "source" else 400):
+        args = _draw(rng, rotated)
+        r = args[8]
+        got = kernel(*args[:8], np.eye(3) if r is None else r, rotated, *args[9:])
+        want = _reference_command(*args)
+        for name, a, b in zip(("offset", "position", "rotation"), got[:3], want[:3], strict=True):
+            assert_close(a, b, 1e-12, f"{how}: {name}")
+        # the differences of Eqs. (9)-(10) divide by dt the rounding of R(k) R(k-1)^T's
+        # entries (a few eps each, however the product is summed): that much absolute
+        velocity_atol = 16.0 * EPS / args[7]
+        np.testing.assert_allclose(got[3], want[3], rtol=1e-12, atol=velocity_atol)
+        np.testing.assert_allclose(got[4], want[4], rtol=1e-12, atol=2 * velocity_atol / args[7])
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_jacobian_inverse_and_inertia_diagonal(how, rng, backend_restored) -> None:
+    invert, diagonal = _kernel("jacobian_inverse", how), _kernel("inertia_diagonal", how)
+    for _ in range(100):
+        jacobian = rng.normal(size=(6, 6))
+        m = rng.normal(size=(6, 6))
+        inertia = m @ m.T + np.eye(6)
+        want = np.linalg.inv(jacobian)
+        inverse, measure = invert(np.asfortranarray(jacobian))  # Pinocchio's layout
+        # an inverse's error is the condition number times the rounding
+        assert_close(inverse, want, 1e-14 * np.linalg.cond(jacobian), f"{how}: inverse")
+        assert measure == pytest.approx(1.0 / np.linalg.norm(want), rel=1e-12)
+        mx = want.T @ inertia @ want
+        assert_close(diagonal(want, inertia), np.diag(mx), 1e-12, f"{how}: Mx diagonal")
+    assert invert(np.zeros((6, 6)))[1] == 0.0  # exactly singular: measure 0
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 0.99e-4, 1.01e-4, 0.5, 3.0, math.pi - 1e-7, math.pi])
+def test_exp_and_log_of_the_kernels_against_pinocchio(angle, rng) -> None:
+    # the plain-Python source of the helpers (compiled ones once numba has run)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        w = axis / np.linalg.norm(axis) * angle
+        rotation = np.empty((3, 3))
+        kernels._exp3(*w, rotation)
+        assert_close(rotation, pin.exp3(w), 1e-14, "exp")
+        out = np.zeros(4)
+        kernels._log3(pin.exp3(w), out, 1)
+        if angle < math.pi:
+            # near pi the axis is known to sqrt(eps) / (pi - angle) from the skew part
+            tolerance = 4 * EPS if angle < 3.0 else 1e-7 * max(1.0, 1e-7 / (math.pi - angle))
+            np.testing.assert_allclose(out[1:], w, atol=tolerance)
+        else:  # at pi, w and -w are the same rotation
+            assert min(np.abs(out[1:] - w).max(), np.abs(out[1:] + w).max()) < 1e-7
+
+
+def test_backend_choice(backend_restored) -> None:
+    with pytest.raises(ConfigError, match=r"'fast'.*CMFFC_KERNELS.*auto.*numba.*python"):
+        kernels.use("fast")
+    assert kernels.use("python") == "python"
+    assert kernels.active("cartesian_command") is None
+    assert kernels.use("auto") == ("numba" if numba_installed else "python")
+    if not numba_installed:
+        with pytest.raises(ConfigError, match=r"numba is not installed.*cmffc\[fast\]"):
+            kernels.use("numba")
+
+
+@pytest.mark.parametrize("backend", ["python", *(["numba"] if numba_installed else [])])
+def test_singular_jacobian_refused_by_either_path(backend, backend_restored) -> None:
+    kernels.use(backend)
+    jacobian = np.eye(6)
+    jacobian[5, 5] = 1e-9
+    with pytest.raises(SingularityError, match="singularity measure"):
+        checked_inverse(jacobian, np.zeros(6), 1e-4)
+    with pytest.raises(SingularityError, match="measure of the tool Jacobian 0 <"):
+        checked_inverse(np.zeros((6, 6)), np.zeros(6), 1e-4)
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    ("case", "changes", "rel"),
+    [
+        ("cmffc-critical", {}, 1e-12),
+        # the task frame turns with the sphere; its adaptive policy feeds each rounding back
+        ("polish-sphere-ur5", {"simulation.duration": 2.5}, 1e-9),
+    ],
+)
+def test_runs_give_the_same_traces_with_either_backend(case, changes, rel, backend_restored):
+    results = {}
+    for backend in ("python", "numba"):
+        kernels.use(backend)
+        results[backend] = cmffc.build(cmffc.case(case).replace(changes)).run()
+    a, b = results["python"], results["numba"]
+    assert np.array_equal(a.status, b.status)
+    fd = float(np.max(np.abs(a.desired_force)))
+    np.testing.assert_allclose(b.contact_force, a.contact_force, rtol=0, atol=rel * fd)
+    assert_close(b.command_position, a.command_position, rel, "command position")
+    assert_close(b.q, a.q, rel, "joint angles")
+    assert_close(b.damping, a.damping, 1e3 * rel, "damping")
+
+
+@needs_numba
+def test_a_zero_damping_gives_a_non_finite_offset_not_an_exception(backend_restored) -> None:
+    # as the numpy code does: the guard then reports the command as not finite
+    kernel = _kernel("cartesian_command", "numba")
+    args = list(_draw(np.random.default_rng(3), False))
+    args[5] = np.zeros(6)
+    got = kernel(*args[:8], np.eye(3), False, *args[9:])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = _reference_command(*args)
+    assert not np.all(np.isfinite(got[0]))
+    assert np.array_equal(np.isfinite(got[0]), np.isfinite(want[0]))
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> None:
+    robot = puma560()
+    servo = ResolvedAcceleration(robot, kp=[900.0, 800, 700, 600, 500, 400], kv=60.0)
+    kernel = _kernel("servo_torque", how)
+    checked = 0
+    for q in random_poses(robot, rng, 60):
+        qd = rng.normal(size=6)
+        s = robot.state(q, qd)
+        if singularity_measure(s.jacobian) < 1e-2:  # the servo refuses these poses
+            continue
+        checked += 1
+        parts = (s.q, s.qd, s.pose, s.jacobian, s.jacobian_dot_qdot, s.inertia, s.coriolis)
+        ref = CartesianReference(
+            s.pose[:3, 3] + rng.normal(size=3) * 1e-3,
+            pin.exp3(rng.normal(size=3) * 1e-3) @ s.pose[:3, :3],
+            rng.normal(size=6) * 0.1,
+            rng.normal(size=6),
+        )
+        kernels.use("python")
+        want = servo.torque(ref, RobotState(*parts, s.gravity))
+        fresh = RobotState(*parts, s.gravity)
+        got = kernel(
+            ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
+            fresh.velocity, fresh.jacobian_dot_qdot, fresh.inertia, fresh.jacobian_inverse,
+            fresh.coriolis, fresh.gravity, servo.kp, servo.kv,
+        )  # fmt: skip
+        assert_close(got, want, 1e-12, f"{how}: servo torque")
+        if how == "numba":  # and through the servo itself
+            kernels.use("numba")
+            assert_close(servo.torque(ref, RobotState(*parts, s.gravity)), want, 1e-12)
+    assert checked >= 20
