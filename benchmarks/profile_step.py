@@ -1,6 +1,6 @@
 """Where the controller step's time goes: each part's own time per step [µs]; prints a table.
 
-    python benchmarks/profile_step.py [--case cmffc-critical] [--steps 20000]
+    python benchmarks/profile_step.py [--case cmffc-critical] [--steps 20000] [--kernels auto]
 
 Replays the samples a case's controller saw in force mode (as ``benchmarks/run.py``
 does) and times, per step, each part of the step on its own: the time inside a part
@@ -10,7 +10,9 @@ parts are the step's layers: the guard, the controller's own arithmetic, the
 supervisor, the damping policy (Eq. 18 and its Cartesian inertia), the robot's
 Pinocchio pass (`Robot.state`: computeAllTerms and the frames), the inverse of the
 inertia, the compliance model's discretisation (Eqs. 19-20) and the differences of
-Eqs. (9)-(10). Not a test.
+Eqs. (9)-(10); with the compiled kernels (``--kernels numba``, the default where numba is
+installed) the last two are one compiled call, timed as such, and so are the inverse of J
+and the diagonal of Mx. Not a test.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import cmffc.control.cmffc as cmffc_module
 import cmffc.model.spatial as spatial_module
 import cmffc.model.state as state_module
 from cmffc.control.safety import Guard
+from cmffc.model import kernels
 from run import recorded_samples
 
 _clock = time.perf_counter_ns
@@ -66,7 +69,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", default="cmffc-critical")
     parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--kernels", default="auto", choices=kernels.BACKENDS)
     args = parser.parse_args()
+    backend = kernels.use(args.kernels)
     built, samples = recorded_samples(args.case)
     controller = built.controller
     inner = controller.controller if isinstance(controller, Guard) else controller
@@ -80,6 +85,14 @@ def main() -> None:
     patch(state_module, "checked_inverse", "inverse of J")
     patch(cmffc_module, "compliance_step", "compliance model (Eqs. 19-20)")
     patch(spatial_module.CommandDifferences, "__call__", "differences (Eqs. 9-10)")
+    if backend == "numba":
+        compiled = kernels._kernels()
+        for name, label in (
+            ("cartesian_command", "kernel: Eqs. 6, 9, 10 (compiled)"),
+            ("jacobian_inverse", "kernel: inverse of J (compiled)"),
+            ("inertia_diagonal", "kernel: Mx diagonal (compiled)"),
+        ):
+            compiled[name] = timed(label, compiled[name])
     for s in samples[:200]:
         step(s)
     own.clear()
@@ -90,7 +103,7 @@ def main() -> None:
         step(samples[i % n])
     total = (_clock() - start) / 1000.0 / args.steps
     timers = sum(calls.values()) / args.steps
-    print(f"{args.case}: {args.steps} steps over {n} recorded force-mode samples")
+    print(f"{args.case}: {args.steps} steps over {n} recorded force-mode samples, {backend}")
     print(f"{'part':40s} {'µs/step':>8s} {'share':>7s}")
     for name, value in sorted(own.items(), key=lambda kv: -kv[1]):
         per = value / 1000.0 / args.steps
