@@ -182,10 +182,8 @@ def test_after_a_single_contact_sample_the_object_is_sought_at_the_impact_bound_
     assert not policy.estimator.converged
     bound = policy.impact_stiffness
     assert bound == pytest.approx(min(19.5 / (v * dt), policy.settings.prior_stiffness))
-    assert policy.reapproach_speed() == pytest.approx(
-        policy._table(policy.settings.speed_table, bound)
-    )
-    assert policy.reapproach_speed() < 0.2 * policy._table(policy.settings.speed_table, 10.0)
+    assert policy.reapproach_speed() == pytest.approx(policy._table("speed_table", bound))
+    assert policy.reapproach_speed() < 0.2 * policy._table("speed_table", 10.0)
 
 
 def test_out_of_contact_the_force_mode_seeks_the_object_at_the_safe_speed():

@@ -180,6 +180,11 @@ class AdaptiveDamping:
         self.settings = settings
         self.estimator = ObjectEstimator(settings.estimator)
         self._state = _State(settings.desired_force)
+        # the tables' logarithms, taken once: the table is looked up at every sample
+        self._logs = {
+            name: np.log(getattr(settings, name))
+            for name in ("stiffness_grid", "damping_table", "speed_table")
+        }
 
     def reset(self) -> None:
         """Forget the object."""
@@ -321,7 +326,7 @@ class AdaptiveDamping:
 
     def design_damping(self, stiffness: float) -> float:
         """The designed Bd at object stiffness ``stiffness`` [N/m] (log–log interpolation)."""
-        return self._table(self.settings.damping_table, stiffness)
+        return self._table("damping_table", stiffness)
 
     def reapproach_speed(self) -> float:
         """The speed at which the force mode seeks the object out of contact [m/s].
@@ -335,7 +340,7 @@ class AdaptiveDamping:
         known = _stiffest(st.design_stiffness, st.impact_stiffness, converged)
         if not math.isfinite(known):
             return self.settings.prior_speed
-        return self._table(self.settings.speed_table, known)
+        return self._table("speed_table", known)
 
     def _contact_bound(self, force: float, speed: float) -> float:
         """Km ≳ f/(v·Δt) [N/m]: a force that appeared within one sample at inward speed v."""
@@ -356,10 +361,12 @@ class AdaptiveDamping:
             st.design_stiffness = min(2.0 * known, self.settings.prior_stiffness)
             st.alternation_raises += 1
 
-    def _table(self, table: np.ndarray, stiffness: float) -> float:
+    def _table(self, table: str, stiffness: float) -> float:
+        """A table of the settings (``damping_table``, ``speed_table``) at ``stiffness``."""
         grid = self.settings.stiffness_grid
         k = min(max(stiffness, grid[0]), grid[-1])
-        return float(np.exp(np.interp(math.log(k), np.log(grid), np.log(table))))
+        logs = self._logs
+        return float(np.exp(np.interp(math.log(k), logs["stiffness_grid"], logs[table])))
 
     def _push_cap(self) -> float:
         """The push speed allowed now [m/s].

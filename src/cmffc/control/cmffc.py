@@ -31,7 +31,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from cmffc.control.damping import ConstantDamping, DampingPolicy, PolicySample, model_gains
-from cmffc.control.supervisor import Phase, Supervisor
+from cmffc.control.supervisor import FORCE, Phase, Supervisor
 from cmffc.control.types import Command, Diagnostics, Output, Sample, reading
 from cmffc.exceptions import ConfigError
 from cmffc.model.kernels import active as compiled_kernel
@@ -274,7 +274,8 @@ class CartesianCmffc(_CmffcBase):
         wrench = reading(sample, "CartesianCmffc")
         sup = self.supervisor
         before = sup.mode
-        rate = (self._offset[:3] - self._previous_offset) / self.dt
+        # the rate matters only at the switch into force control: not computed once there
+        rate = None if before == FORCE else (self._offset[:3] - self._previous_offset) / self.dt
         phase = sup.update(sample.t, wrench, self._offset[:3], rate)
         if sup.mode != before and sup.transferred is not None:  # the switch took X over
             self._offset[:3] = self._offset[:3] - sup.on_force_axes(self._offset[:3])

@@ -464,7 +464,7 @@ class Supervisor:
                 ),
             )
         shift, velocity, acceleration = self.path(t - self.path_start)
-        distance = float(np.linalg.norm(shift))
+        distance = math.sqrt(float(shift @ shift))  # as np.linalg.norm computes it, cheaper
         d = rest.desired
         if distance > 0.0:  # the displacement, mapped onto the surface from the rest point
             position, turn = self.plane.along(d.position, shift / distance, distance)

@@ -360,6 +360,8 @@ _SOURCES = {
 }
 _compiled: dict[str, Any] | None = None
 _chosen: str | None = None
+#: what `active()` hands out: None until resolved, {} for the numpy code, else the kernels
+_in_use: dict[str, Any] | None = None
 
 
 def _numba_available() -> bool:
@@ -380,7 +382,7 @@ def use(name: Backend | str) -> str:
         ConfigError: ``name`` is not one of `BACKENDS`, or ``numba`` is asked for and
             numba is not installed.
     """
-    global _chosen
+    global _chosen, _in_use
     if name not in BACKENDS:
         raise ConfigError(
             f"kernel backend {name!r} (CMFFC_KERNELS or kernels.use); use one of {BACKENDS}"
@@ -392,7 +394,7 @@ def use(name: Backend | str) -> str:
             "kernel backend 'numba' asked for (CMFFC_KERNELS or kernels.use), but numba is "
             "not installed: pip install 'cmffc[fast]', or use 'python' or 'auto'"
         )
-    _chosen = name
+    _chosen, _in_use = name, None
     return name
 
 
@@ -441,11 +443,16 @@ def active(name: str) -> Any | None:
     """The compiled kernel ``name`` if the numba backend is in use, else None.
 
     A caller runs its numpy code when it gets None: that code is the reference the
-    kernel is held to.
+    kernel is held to. Called on every sample: after the first call it is one lookup.
     """
-    if backend() != "numba":
-        return None
-    return _kernels()[name]
+    if _in_use is None:
+        _resolve()
+    return None if not _in_use else _in_use[name]
+
+
+def _resolve() -> None:
+    global _in_use
+    _in_use = _kernels() if backend() == "numba" else {}
 
 
 def python_source(name: str) -> Any:

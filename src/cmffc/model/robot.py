@@ -411,10 +411,12 @@ class Robot:
             data.nle - gravity,
             gravity,
         )
-        for array in arrays:  # one object is shared by every caller of the sample
-            array.flags.writeable = False
+        # one object is shared by every caller of the sample: read-only (setflags costs
+        # half of the flags attribute's 0.2 us, nine times a sample)
+        for array in arrays:
+            array.setflags(write=False)
         velocity = pin.getFrameVelocity(model, data, self._fid, _LWA).vector
-        velocity.flags.writeable = False
+        velocity.setflags(write=False)
         state = RobotState(*arrays, self.singular_value_threshold, velocity)
         self._state_key, self._state = key, state
         return state
