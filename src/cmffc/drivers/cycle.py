@@ -286,10 +286,25 @@ class RobotCycle:
         self._q2: np.ndarray | None = None  # the joint angles one packet before self._q
         self._t2_ok = False  # self._q2 came one cycle before self._q
         self.absolute = np.zeros(6)
-        self.command_pose = self.start_pose.copy()
+        self._command_pose: np.ndarray | None = self.start_pose.copy()
+        self._command_parts: tuple[np.ndarray, np.ndarray] | None = None
         self.sent = self.start_pose[:3, 3].copy()
         self.command: Command | None = None
         return self.report
+
+    @property
+    def command_pose(self) -> np.ndarray:
+        """The commanded tool pose the last correction makes (4x4, base frame, m).
+
+        Made when asked for (EGM, UR and ROS 2 send it; RSI sends the correction alone).
+        """
+        pose = self._command_pose
+        if pose is None:
+            assert self._command_parts is not None
+            pose = np.eye(4)
+            pose[:3, 3], pose[:3, :3] = self._command_parts
+            self._command_pose = pose
+        return pose
 
     # ------------------------------------------------------------ the shared steps
     def start(self, q: np.ndarray) -> None:
@@ -417,14 +432,14 @@ class RobotCycle:
         absolute, hit = self.settings.limits.clamp(self.kind, previous, wanted)
         self.previous, self.absolute = previous, absolute
         if self.kind == "cartesian":
-            #: the commanded pose the correction makes (4x4, base frame, m)
             if hit or command is None or command.cartesian is None:
-                self.command_pose = apply_correction(self.start_pose, absolute)
+                self._command_pose = apply_correction(self.start_pose, absolute)
+                self.sent = self._command_pose[:3, 3]
             else:  # the command as it came: the correction's round trip only adds rounding
-                pose = np.eye(4)
-                pose[:3, :3], pose[:3, 3] = command.cartesian.rotation, command.cartesian.position
-                self.command_pose = pose
-            self.sent = self.command_pose[:3, 3]
+                cartesian = command.cartesian
+                self._command_pose = None  # `command_pose` makes it if it is asked for
+                self._command_parts = (cartesian.position, cartesian.rotation)
+                self.sent = cartesian.position.copy()
         else:  # the tool point the commanded axes give
             self.sent = self.robot.pose(self.q0 + np.radians(absolute))[:3, 3]
         return absolute, hit

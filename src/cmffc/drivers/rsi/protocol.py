@@ -107,8 +107,8 @@ class _Reader:
             return
         if layout.attributes:
             self.text = None
-            try:
-                numbers = tuple(float(attrs[a]) for a in layout.attributes)
+            try:  # map, not a generator: this runs for every element of every packet
+                numbers = tuple(map(float, map(attrs.__getitem__, layout.attributes)))
             except (KeyError, ValueError) as e:
                 raise PacketError(f"<{name}> lacks a number: {e}") from e
             self._store(name, numbers)
@@ -131,7 +131,7 @@ class _Reader:
             self.text.append(data)
 
     def _store(self, name: str, numbers: tuple[float, ...]) -> None:
-        if not all(math.isfinite(v) for v in numbers):
+        if not all(map(math.isfinite, numbers)):
             raise PacketError(f"<{name}> holds a non-finite number")
         self.values[name] = numbers
 
