@@ -87,7 +87,8 @@ def make_cycle(interface: str, cycle_s: float, ur_kind: type | None = None) -> R
     settings = ClientSettings(cycle_s, "absolute", limits, lockstep=True)
     return RsiCycle(
         built.controller, built.robot, built.q0, config, settings,
-        TagForce(config, "FTC", "base"), lambda: built.supervisor.normal, None,
+        TagForce(config, _cli_defaults("rsi").force_tag, "base"),
+        lambda: built.supervisor.normal, None,
         built.target_sink,
     )  # fmt: skip
 
