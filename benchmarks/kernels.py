@@ -1,15 +1,16 @@
 """The compiled kernels against the numpy code, in the same run: prints a table.
 
-    python benchmarks/kernels.py [--rounds 3] [--steps 20000] [--toolbox]
+    python benchmarks/kernels.py [--rounds 3] [--steps 20000] [--toolbox] [--against REV]
 
-Each round measures both backends (``CMFFC_KERNELS=python``, the numpy code as it was
-before the kernels, and ``numba``) in fresh processes, in turns, so that both see the same
-machine. Each process replays the force-mode samples of ``cmffc-critical`` and of
-``polish-sphere-ur5`` through the controller and its servo (as ``benchmarks/run.py`` does)
-and times whole runs: the 5-s ``cmffc-critical``, the equal-work run (servo and
-integration at the 10-ms sample) and the 10-s sphere job. ``--toolbox`` also times the
-equal-work loop on roboticstoolbox-python once, for the ratio. Prints medians over the
-rounds. Not a test; CI does not run it.
+Each round measures both backends (``CMFFC_KERNELS=python``, the numpy code, and
+``numba``) in fresh processes, in turns, so that both see the same machine; ``--against``
+measures a git revision too (a temporary worktree, its ``src`` on ``PYTHONPATH``): the
+version before, in the same run. Each process replays the force-mode samples of
+``cmffc-critical`` and of ``polish-sphere-ur5`` through the controller and its servo (as
+``benchmarks/run.py`` does) and times whole runs: the 5-s ``cmffc-critical``, the
+equal-work run (servo and integration at the 10-ms sample) and the 10-s sphere job.
+``--toolbox`` also times the equal-work loop on roboticstoolbox-python once, for the
+ratio. Prints medians over the rounds. Not a test; CI does not run it.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,12 +34,16 @@ warnings.simplefilter("ignore")
 sys.path.insert(0, {here!r})
 import numpy as np
 import cmffc
-from cmffc.model import kernels
 from run import EQUAL_WORK, controller_step, _short
-out = {{"backend": kernels.backend()}}
-kernels.use(out["backend"])
-if out["backend"] == "numba":
-    kernels._kernels()  # the compile or the cache load, outside the timings
+try:
+    from cmffc.model import kernels
+except ImportError:  # a revision from before the kernels
+    out = {{"backend": "python"}}
+else:
+    out = {{"backend": kernels.backend()}}
+    kernels.use(out["backend"])
+    if out["backend"] == "numba":
+        kernels._kernels()  # the compile or the cache load, outside the timings
 for case in ("cmffc-critical", "polish-sphere-ur5"):
     t = controller_step(case, {steps})
     out[case] = [float(np.median(t)), float(np.percentile(t, 99))]
@@ -57,24 +63,41 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--toolbox", action="store_true", help="the equal-work ratio too")
+    parser.add_argument("--against", metavar="REV", help="a git revision measured beside")
     args = parser.parse_args()
     code = _MEASURE.format(here=str(HERE), steps=args.steps)
-    seen: dict[str, list[dict[str, object]]] = {"python": [], "numba": []}
-    for _ in range(args.rounds):
-        for backend in seen:
-            env = {**os.environ, "CMFFC_KERNELS": backend, "MPLBACKEND": "Agg"}
-            done = subprocess.run([sys.executable, "-c", code], env=env, check=True,
-                                  capture_output=True, text=True)  # fmt: skip
-            result = json.loads(done.stdout)
-            if result["backend"] != backend:
-                sys.exit(f"asked for {backend}, got {result['backend']}: is numba installed?")
-            seen[backend].append(result)
+    root = HERE.parent
+    # (label, the src directory, the backend asked for)
+    variants = [("numpy", root / "src", "python"), ("numba", root / "src", "numba")]
+    other = Path(tempfile.mkdtemp()) / "tree" if args.against else None
+    if other is not None:
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(other),
+                        args.against], check=True, capture_output=True)  # fmt: skip
+        variants.insert(0, (args.against[:9], other / "src", "python"))
+    seen: dict[str, list[dict[str, object]]] = {label: [] for label, _, _ in variants}
+    try:
+        for _ in range(args.rounds):
+            for label, src, backend in variants:
+                env = {**os.environ, "CMFFC_KERNELS": backend, "MPLBACKEND": "Agg",
+                       "PYTHONPATH": str(src)}  # fmt: skip
+                done = subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                                      capture_output=True, text=True)  # fmt: skip
+                result = json.loads(done.stdout)
+                if result["backend"] != backend:
+                    sys.exit(f"asked for {backend}, got {result['backend']}: is numba installed?")
+                seen[label].append(result)
+    finally:
+        if other is not None:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(other)],
+                           check=False, capture_output=True)  # fmt: skip
 
-    def median(backend: str, key: str, index: int | None = None) -> float:
-        values = [r[key] if index is None else r[key][index] for r in seen[backend]]  # type: ignore[index]
+    def median(label: str, key: str, index: int | None = None) -> float:
+        values = [r[key] if index is None else r[key][index] for r in seen[label]]  # type: ignore[index]
         return float(np.median(values))
 
-    print(f"{'':44s} {'numpy':>9s} {'numba':>9s} {'ratio':>7s}   ({args.rounds} turns each)")
+    labels = list(seen)
+    header = "".join(f"{label:>11s}" for label in labels)
+    print(f"{'':40s}{header}   ({args.rounds} turns each; ratio: numba / first)")
     rows = [
         ("cmffc-critical step, median [us]", "cmffc-critical", 0),
         ("cmffc-critical step, p99 [us]", "cmffc-critical", 1),
@@ -85,8 +108,9 @@ def main() -> None:
         ("polish-sphere-ur5 10-s run [s]", "sphere_run_s", None),
     ]
     for label, key, index in rows:
-        a, b = median("python", key, index), median("numba", key, index)
-        print(f"{label:44s} {a:9.3f} {b:9.3f} {b / a:7.3f}")
+        values = [median(name, key, index) for name in labels]
+        cells = "".join(f"{v:11.3f}" for v in values)
+        print(f"{label:40s}{cells} {values[-1] / values[0]:7.3f}")
     if args.toolbox:
         sys.path.insert(0, str(HERE))
         import rtb_loop
@@ -94,9 +118,9 @@ def main() -> None:
         t0 = time.perf_counter()
         rtb_loop.run(5.0, servo_steps=1, bandwidth=30.0)
         toolbox = time.perf_counter() - t0
-        for backend in seen:
-            ours = median(backend, "equal_work_s")
-            print(f"equal work, toolbox {toolbox:.2f} s / cmffc ({backend}) {ours:.3f} s: "
+        for label in seen:
+            ours = median(label, "equal_work_s")
+            print(f"equal work, toolbox {toolbox:.2f} s / cmffc ({label}) {ours:.3f} s: "
                   f"{toolbox / ours:.0f}x")  # fmt: skip
 
 

@@ -235,3 +235,40 @@ def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> Non
             kernels.use("numba")
             assert_close(servo.torque(ref, RobotState(*parts, s.gravity)), want, 1e-12)
     assert checked >= 20
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_rkg_stages_match_the_numpy_step(how, rng, backend_restored) -> None:
+    from cmffc.sim.plant import rkg_step
+
+    stage, last = _kernel("rkg_stage", how), _kernel("rkg_last", how)
+    for size in (2, 12, 14):
+        a = rng.normal(size=(size, size))
+
+        def f(z, a=a):
+            return np.tanh(a @ z)  # a nonlinear field: each stage sees a new point
+
+        y, h = rng.normal(size=size), float(rng.uniform(1e-4, 1e-2))
+        kernels.use("python")
+        want = rkg_step(f, y, h)
+        k1, z = stage(y, y, f(y), h, 1)
+        k2, z = stage(y, k1, f(z), h, 2)
+        k3, z = stage(y, k2, f(z), h, 3)
+        assert_close(last(y, k1, k2, k3, f(z), h), want, 1e-12, f"{how}: RKG step")
+        if how == "numba":  # and through rkg_step itself
+            kernels.use("numba")
+            assert_close(rkg_step(f, y, h), want, 1e-12, "rkg_step on numba")
+
+
+def test_a_driver_cycle_loads_the_kernels_before_its_first_packet(backend_restored) -> None:
+    from cmffc.cli.session import scenario_at
+    from cmffc.drivers.cycle import CorrectionLimits, CycleSettings, RobotCycle
+
+    built = scenario_at("cmffc-critical", 0.004)
+    kernels.use("auto")  # forgets what was loaded: `active` would load at its first call
+    assert kernels._in_use is None
+    limits = CorrectionLimits(3.0, 0.7, 250.0, 45.0)
+    RobotCycle(built.controller, built.robot, built.q0,
+               CycleSettings(0.004, "absolute", limits), "cartesian")  # fmt: skip
+    assert kernels._in_use is not None  # loaded (or resolved to numpy) already
+    assert kernels.prepare() == ("numba" if numba_installed else "python")

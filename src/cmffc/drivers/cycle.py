@@ -27,6 +27,7 @@ import numpy as np
 from cmffc.control.types import Command, Controller, Sample, TargetTaking
 from cmffc.drivers.udp import ResponseTimes
 from cmffc.exceptions import CmffcError, ConfigError, SingularityError
+from cmffc.model.kernels import prepare as prepare_kernels
 from cmffc.model.robot import Robot
 from cmffc.model.spatial import abc_to_rotation, rotation_to_abc
 
@@ -262,6 +263,9 @@ class RobotCycle:
         self.start_pose = robot.pose(self.q0)
         self.n = robot.n
         self.report = self.new_report()
+        # the compiled kernels load now, not in the first cycle (whose answer the ~0.5 s
+        # of numba's import would make late: seen in a UR soak as a 476-ms first response)
+        prepare_kernels()
 
     def new_report(self) -> SessionReport:
         """Start a session: an empty report with preallocated logs."""

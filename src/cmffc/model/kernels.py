@@ -11,7 +11,10 @@ here do the same arithmetic in one compiled call each, with numba:
   pivoting, with cmffc's singularity measure $1/\lVert J^{-1}\rVert_F$;
 * ``inertia_diagonal``: the diagonal of $M_x = J^{-T} M J^{-1}$ from $J^{-1}$ and M;
 * ``servo_torque``: the resolved-acceleration servo of Eq. (8) for a 6-joint arm, which
-  a simulation runs at every servo step.
+  a simulation runs at every servo step;
+* ``rkg_stage``, ``rkg_last``: the vector arithmetic of a Runge-Kutta-Gill step between
+  its four evaluations of the dynamics (`cmffc.sim.plant.rkg_step`), which stay in
+  Pinocchio.
 
 numba is optional (``pip install 'cmffc[fast]'``). Without it, or with the backend set to
 ``"python"``, cmffc runs the numpy code these kernels replace, which stays the reference:
@@ -37,6 +40,7 @@ __all__ = [
     "BACKENDS",
     "active",
     "backend",
+    "prepare",
     "python_source",
     "use",
 ]
@@ -348,6 +352,53 @@ def _servo_torque(
     return tau
 
 
+#: Gill's coefficients of the Runge-Kutta-Gill step, as `cmffc.sim.plant.rkg_step` forms them
+_R2 = math.sqrt(0.5)
+_GILL_A, _GILL_B, _GILL_C = _R2 - 0.5, 1.0 - _R2, 1.0 + _R2
+_GILL_D, _GILL_E = 2.0 * (1.0 - _R2), 2.0 * (1.0 + _R2)
+
+
+def _rkg_stage(
+    y: np.ndarray, k_last: np.ndarray, derivative: np.ndarray, h: float, stage: int
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""A Runge-Kutta-Gill stage: $k_s = h f$ and the point of the next evaluation.
+
+    Stage 1: $y + k_1/2$; stage 2: $y + (\sqrt{1/2} - 1/2) k_1 + (1 - \sqrt{1/2}) k_2$;
+    stage 3: $y - \sqrt{1/2}\,k_2 + (1 + \sqrt{1/2}) k_3$ (``k_last`` is the stage's
+    previous k; unused in stage 1). The operations are numpy's, in its order.
+    """
+    n = y.size
+    k = np.empty(n)
+    z = np.empty(n)
+    for i in range(n):
+        ki = h * derivative[i]
+        k[i] = ki
+        if stage == 1:
+            z[i] = y[i] + 0.5 * ki
+        elif stage == 2:
+            z[i] = y[i] + _GILL_A * k_last[i] + _GILL_B * ki
+        else:
+            z[i] = y[i] - _R2 * k_last[i] + _GILL_C * ki
+    return k, z
+
+
+def _rkg_last(
+    y: np.ndarray,
+    k1: np.ndarray,
+    k2: np.ndarray,
+    k3: np.ndarray,
+    derivative: np.ndarray,
+    h: float,
+) -> np.ndarray:
+    """The Runge-Kutta-Gill step's result from its four stages ($k_4 = h f$)."""
+    n = y.size
+    out = np.empty(n)
+    for i in range(n):
+        k4 = h * derivative[i]
+        out[i] = y[i] + (k1[i] + _GILL_D * k2[i] + _GILL_E * k3[i] + k4) / 6.0
+    return out
+
+
 # --------------------------------------------------------------------------------------
 # The switch
 # --------------------------------------------------------------------------------------
@@ -357,6 +408,8 @@ _SOURCES = {
     "jacobian_inverse": _jacobian_inverse,
     "inertia_diagonal": _inertia_diagonal,
     "servo_torque": _servo_torque,
+    "rkg_stage": _rkg_stage,
+    "rkg_last": _rkg_last,
 }
 _compiled: dict[str, Any] | None = None
 _chosen: str | None = None
@@ -435,6 +488,10 @@ def _warm(kernel: Any) -> None:
     elif kernel.py_func is _servo_torque:
         pose = np.eye(4)
         kernel(np.zeros(3), eye, six, six, pose, six, six, square, square, six, six, six, six)
+    elif kernel.py_func is _rkg_stage:
+        kernel(six, six, six, 0.001, 1)
+    elif kernel.py_func is _rkg_last:
+        kernel(six, six, six, six, six, 0.001)
     else:
         kernel(square, square)
 
@@ -448,6 +505,16 @@ def active(name: str) -> Any | None:
     if _in_use is None:
         _resolve()
     return None if not _in_use else _in_use[name]
+
+
+def prepare() -> str:
+    """Load the kernels now (numba's import and its cache, about 0.5 s), not at first use.
+
+    A robot driver calls it before its first cycle, so that the first answer is not late
+    by the load. Returns the backend in use (``numba`` or ``python``).
+    """
+    _resolve()
+    return backend()
 
 
 def _resolve() -> None:

@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from cmffc.control.types import Command
 from cmffc.exceptions import ConfigError, SimulationDiverged, SingularityError
+from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.robot import Robot, RobotState
 from cmffc.model.spatial import CartesianReference, JointReference
 from cmffc.world.surfaces import Surface
@@ -42,6 +43,15 @@ MAX_JOINT_SPEED = 1000.0
 
 def rkg_step(f: Callable[[np.ndarray], np.ndarray], y: np.ndarray, h: float) -> np.ndarray:
     """One Runge–Kutta–Gill step of size ``h`` for ``y' = f(y)`` (fourth order)."""
+    stage = compiled_kernel("rkg_stage")
+    if stage is not None:  # the same arithmetic as below, one compiled call per stage
+        k1, z = stage(y, y, f(y), h, 1)
+        k2, z = stage(y, k1, f(z), h, 2)
+        k3, z = stage(y, k2, f(z), h, 3)
+        last = compiled_kernel("rkg_last")
+        assert last is not None  # the stages' backend gives both
+        out: np.ndarray = last(y, k1, k2, k3, f(z), h)
+        return out
     k1 = h * f(y)
     k2 = h * f(y + 0.5 * k1)
     k3 = h * f(y + (_R2 - 0.5) * k1 + (1.0 - _R2) * k2)
