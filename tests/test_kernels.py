@@ -112,6 +112,7 @@ def test_cartesian_command_matches_the_numpy_step(how, rotated, rng, backend_res
 @pytest.mark.parametrize("how", _implementations())
 def test_jacobian_inverse_and_inertia_diagonal(how, rng, backend_restored) -> None:
     invert, diagonal = _kernel("jacobian_inverse", how), _kernel("inertia_diagonal", how)
+    both = _kernel("inverse_and_diagonal", how)
     for _ in range(100):
         jacobian = rng.normal(size=(6, 6))
         m = rng.normal(size=(6, 6))
@@ -123,7 +124,12 @@ def test_jacobian_inverse_and_inertia_diagonal(how, rng, backend_restored) -> No
         assert measure == pytest.approx(1.0 / np.linalg.norm(want), rel=1e-12)
         mx = want.T @ inertia @ want
         assert_close(diagonal(want, inertia), np.diag(mx), 1e-12, f"{how}: Mx diagonal")
+        both_inverse, both_measure, both_diagonal = both(np.asfortranarray(jacobian), inertia)
+        assert_close(both_inverse, want, 1e-14 * np.linalg.cond(jacobian), f"{how}: fused")
+        assert both_measure == pytest.approx(measure, rel=1e-12)
+        assert_close(both_diagonal, np.diag(mx), 1e-12 * np.linalg.cond(jacobian) ** 2)
     assert invert(np.zeros((6, 6)))[1] == 0.0  # exactly singular: measure 0
+    assert both(np.zeros((6, 6)), np.eye(6))[1] == 0.0
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 0.99e-4, 1.01e-4, 0.5, 3.0, math.pi - 1e-7, math.pi])
@@ -165,6 +171,11 @@ def test_singular_jacobian_refused_by_either_path(backend, backend_restored) -> 
         checked_inverse(jacobian, np.zeros(6), 1e-4)
     with pytest.raises(SingularityError, match="measure of the tool Jacobian 0 <"):
         checked_inverse(np.zeros((6, 6)), np.zeros(6), 1e-4)
+    # and where the critical damping asks for Mx first (one fused call on numba)
+    zero = np.zeros(6)
+    state = RobotState(zero, zero, np.eye(4), jacobian, zero, np.eye(6), zero, zero, 1e-4)
+    with pytest.raises(SingularityError, match="singularity measure"):
+        _ = state.cartesian_inertia_diagonal
 
 
 @needs_numba
@@ -172,7 +183,9 @@ def test_singular_jacobian_refused_by_either_path(backend, backend_restored) -> 
     ("case", "changes", "rel"),
     [
         ("cmffc-critical", {}, 1e-12),
-        # the task frame turns with the sphere; its adaptive policy feeds each rounding back
+        # the task frame turns with the sphere; its adaptive policy feeds each rounding
+        # back: on the numpy path alone, the object's stiffness 1 ulp larger moves the
+        # 10-s job's force by 3.3e-9 N, as much as the kernels' last digits do
         ("polish-sphere-ur5", {"simulation.duration": 2.5}, 1e-9),
     ],
 )

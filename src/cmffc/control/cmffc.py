@@ -291,7 +291,9 @@ class CartesianCmffc(_CmffcBase):
                 damping, stiffness, self.dt, _EYE3 if r is None else r, r is not None,
                 desired.position, desired.rotation, d.position, d.rotation, d.velocity,
             )  # fmt: skip
-            d.rebase(position, rotation, velocity, copy=False)
+            # the kernel made new arrays: they become sample k-1 as they are (a rebase
+            # without its copies and checks)
+            d.position, d.rotation, d.velocity = position, rotation, velocity
             self._previous_offset = self._offset[:3].copy()
             self._offset, self._desired = offset, desired
             return self._command(

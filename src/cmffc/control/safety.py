@@ -279,27 +279,39 @@ class Guard:
         self._last_command = command
         self._track_approach(sample.t, force)
         ref = command.cartesian
-        if ref is None or not math.isfinite(float(ref.velocity @ ref.velocity)):
+        if ref is not None:
+            vx, vy, vz, wx, wy, wz = ref.velocity.tolist()
+            linear2, angular2 = vx * vx + vy * vy + vz * vz, wx * wx + wy * wy + wz * wz
+        if ref is None or not math.isfinite(linear2 + angular2):
             # the velocity is a difference of the pose: non-finite if any part of it is
             self._report(sample.t, BAD_COMMAND, "the controller's command is not finite")
             return self._emit(self._last.position, self._last.rotation, BAD_COMMAND)
-        return self._limited(sample.t, command, ref)
+        return self._limited(sample.t, command, ref, linear2, angular2)
 
-    def _limited(self, t: float, command: Command, ref: CartesianReference) -> Command:
+    def _limited(
+        self,
+        t: float,
+        command: Command,
+        ref: CartesianReference,
+        linear2: float,
+        angular2: float,
+    ) -> Command:
         """``command`` itself when within the limits; else the nearest pose that is.
 
         The inner controller's velocity is the backward difference from the last emitted
         pose (the guard rebases it whenever it changes a command), so the step and the
         turn of this sample are its velocity times Δt: no second difference is needed.
+        ``linear2`` and ``angular2`` are the velocity's squared norms [m²/s²; rad²/s²].
         """
         lim, dt = self.limits, self.dt
-        vx, vy, vz, wx, wy, wz = ref.velocity.tolist()
-        length = math.sqrt(vx * vx + vy * vy + vz * vz) * dt
-        angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
+        length = math.sqrt(linear2) * dt
+        angle = math.sqrt(angular2) * dt
         if length <= lim.max_step and angle <= lim.max_rotation_step:
             self._last = ref
-            # the inner controller makes new arrays every sample: no copy needed
-            self._differences.rebase(ref.position, ref.rotation, ref.velocity, copy=False)
+            # the inner controller makes new arrays every sample: they become sample k-1
+            # as they are (a rebase without its copies)
+            d = self._differences
+            d.position, d.rotation, d.velocity = ref.position, ref.rotation, ref.velocity
             return command
         last = self._last
         step = ref.position - last.position

@@ -9,7 +9,8 @@ here do the same arithmetic in one compiled call each, with numba:
   differences, Eqs. (9)-(10);
 * ``jacobian_inverse``: $J^{-1}$ of a 6×6 Jacobian by Gauss-Jordan elimination with partial
   pivoting, with cmffc's singularity measure $1/\lVert J^{-1}\rVert_F$;
-* ``inertia_diagonal``: the diagonal of $M_x = J^{-T} M J^{-1}$ from $J^{-1}$ and M;
+* ``inertia_diagonal``: the diagonal of $M_x = J^{-T} M J^{-1}$ from $J^{-1}$ and M
+  (``inverse_and_diagonal``: both in one call, as the critical damping asks for them);
 * ``servo_torque``: the resolved-acceleration servo of Eq. (8) for a 6-joint arm, which
   a simulation runs at every servo step;
 * ``rkg_stage``, ``rkg_last``: the vector arithmetic of a Runge-Kutta-Gill step between
@@ -285,6 +286,14 @@ def _inertia_diagonal(j_inv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     return out
 
 
+def _inverse_and_diagonal(
+    jacobian: np.ndarray, inertia: np.ndarray
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """`_jacobian_inverse` and `_inertia_diagonal` in one call: (J⁻¹, measure, diag Mx)."""
+    inv, measure = _jacobian_inverse(jacobian)
+    return inv, measure, _inertia_diagonal(inv, inertia)
+
+
 def _servo_torque(
     ref_position: np.ndarray,
     ref_rotation: np.ndarray,
@@ -407,6 +416,7 @@ _SOURCES = {
     "cartesian_command": _cartesian_command,
     "jacobian_inverse": _jacobian_inverse,
     "inertia_diagonal": _inertia_diagonal,
+    "inverse_and_diagonal": _inverse_and_diagonal,
     "servo_torque": _servo_torque,
     "rkg_stage": _rkg_stage,
     "rkg_last": _rkg_last,
@@ -468,31 +478,31 @@ def _kernels() -> dict[str, Any]:
         jit = numba.njit(cache=True, error_model="numpy", nogil=True)
         # the kernels call these helpers: compiled, they take their place for good (numba
         # reads a kernel's globals whenever it compiles it for new argument types)
-        globals().update({"_exp3": jit(_exp3), "_log3": jit(_log3)})
+        helpers = ("_exp3", "_log3", "_jacobian_inverse", "_inertia_diagonal")
+        globals().update({name: jit(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
-        for kernel in _compiled.values():  # compile (or load from the cache) now
-            _warm(kernel)
+        for name, kernel in _compiled.items():  # compile (or load from the cache) now
+            _warm(name, kernel)
     return _compiled
 
 
-def _warm(kernel: Any) -> None:
-    eye = np.eye(3)
-    six, square = np.zeros(6), np.eye(6)
-    if kernel.py_func is _cartesian_command:
-        kernel(six, six, six, six, six + 1, six + 1, six, 0.01, eye, True, np.zeros(3), eye,
-               np.zeros(3), eye, six)  # fmt: skip
-        kernel(six, six, six, six, six + 1, six + 1, six, 0.01, eye, False, np.zeros(3), eye,
-               np.zeros(3), eye, six)  # fmt: skip
-    elif kernel.py_func is _jacobian_inverse:
+def _warm(name: str, kernel: Any) -> None:
+    """Compile ``kernel`` for the argument types cmffc calls it with (or load them)."""
+    eye, pose = np.eye(3), np.eye(4)
+    three, six, square = np.zeros(3), np.zeros(6), np.eye(6)
+    if name == "cartesian_command":
+        for rotated in (True, False):
+            kernel(six, six, six, six, six + 1, six + 1, six, 0.01, eye, rotated, three, eye,
+                   three, eye, six)  # fmt: skip
+    elif name == "jacobian_inverse":
         kernel(square)
-    elif kernel.py_func is _servo_torque:
-        pose = np.eye(4)
-        kernel(np.zeros(3), eye, six, six, pose, six, six, square, square, six, six, six, six)
-    elif kernel.py_func is _rkg_stage:
+    elif name == "servo_torque":
+        kernel(three, eye, six, six, pose, six, six, square, square, six, six, six, six)
+    elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
-    elif kernel.py_func is _rkg_last:
+    elif name == "rkg_last":
         kernel(six, six, six, six, six, 0.001)
-    else:
+    else:  # inertia_diagonal, inverse_and_diagonal
         kernel(square, square)
 
 

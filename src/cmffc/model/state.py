@@ -58,10 +58,7 @@ def checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np
     kernel = compiled_kernel("jacobian_inverse")
     if kernel is not None:  # the inverse and its measure in one compiled call
         j_inv, measure = kernel(jacobian)
-        if measure == 0.0:
-            raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
-        if not measure >= threshold:
-            raise _singular_error(q, measure, threshold, "inverting the Jacobian")
+        _check_measure(measure, q, threshold)
         return j_inv  # type: ignore[no-any-return]
     j_inv = inverse(jacobian)
     if j_inv is None:
@@ -71,6 +68,12 @@ def checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np
     if not measure >= threshold:
         raise _singular_error(q, measure, threshold, "inverting the Jacobian")
     return j_inv
+
+
+def _check_measure(measure: float, q: np.ndarray, threshold: float) -> None:
+    """Refuse a kernel's inverse whose measure is below ``threshold`` (0.0: J singular)."""
+    if measure == 0.0 or not measure >= threshold:  # exactly singular even at threshold 0
+        raise _singular_error(q, measure, threshold, "inverting the Jacobian")
 
 
 def cartesian_inertia_from(
@@ -197,6 +200,13 @@ class RobotState:
         column of $J^{-1}$, without forming the whole $M_x$.
         """
         if self._mx is None and self.jacobian.shape[0] == self.jacobian.shape[1]:
+            if self._jacobian_inverse is None:
+                both = compiled_kernel("inverse_and_diagonal")
+                if both is not None:  # J^-1 (kept for the servo) and the diagonal at once
+                    j_inv, measure, fused = both(self.jacobian, self.inertia)
+                    _check_measure(measure, self.q, self.singular_value_threshold)
+                    self._jacobian_inverse = j_inv
+                    return fused  # type: ignore[no-any-return]
             j_inv = self.jacobian_inverse
             kernel = compiled_kernel("inertia_diagonal")
             if kernel is not None:
