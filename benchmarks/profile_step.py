@@ -91,6 +91,7 @@ def main() -> None:
             ("cartesian_command", "kernel: Eqs. 6, 9, 10 (compiled)"),
             ("jacobian_inverse", "kernel: inverse of J (compiled)"),
             ("inertia_diagonal", "kernel: Mx diagonal (compiled)"),
+            ("inverse_and_diagonal", "kernel: J^-1 and diag Mx (compiled)"),
         ):
             compiled[name] = timed(label, compiled[name])
     for s in samples[:200]:
