@@ -8,6 +8,7 @@ still checked, run as plain Python.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator
 
 import numpy as np
@@ -285,3 +286,37 @@ def test_a_driver_cycle_loads_the_kernels_before_its_first_packet(backend_restor
                CycleSettings(0.004, "absolute", limits), "cartesian")  # fmt: skip
     assert kernels._in_use is not None  # loaded (or resolved to numpy) already
     assert kernels.prepare() == ("numba" if numba_installed else "python")
+
+
+_NEW_TYPES = """
+import cmffc
+from cmffc.model import kernels
+kernels.use("numba")
+compiled = kernels._kernels()
+warmed = {name: set(k.signatures) for name, k in compiled.items()}
+for case, changes in [
+    ("cmffc-critical", {"simulation.duration": 2.0}),
+    ("polish-sphere-ur5", {"simulation.duration": 3.5}),  # the stroke starts at 2.8 s
+    ("polish-plane-ur5", {"simulation.duration": 3.5}),
+    ("polish-sphere-panda", {"simulation.duration": 3.5}),
+]:
+    cmffc.build(cmffc.case(case).replace(changes)).run()
+for name, k in compiled.items():
+    for signature in set(k.signatures) - warmed[name]:
+        print(name, signature)
+"""
+
+
+@needs_numba
+def test_no_kernel_meets_an_argument_type_it_was_not_warmed_for() -> None:
+    # a new type is compiled (or loaded from the cache) when it is met: inside a
+    # driver's cycle that took 2-5 ms, late answers in a UR soak at 500 Hz
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    done = subprocess.run(
+        [sys.executable, "-c", _NEW_TYPES], capture_output=True, text=True, timeout=600, env=env
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout == "", f"types met after the warm-up:\n{done.stdout}"

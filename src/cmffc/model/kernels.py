@@ -486,24 +486,46 @@ def _kernels() -> dict[str, Any]:
     return _compiled
 
 
+def _frozen(array: np.ndarray) -> np.ndarray:
+    out = array.copy()
+    out.setflags(write=False)
+    return out
+
+
 def _warm(name: str, kernel: Any) -> None:
-    """Compile ``kernel`` for the argument types cmffc calls it with (or load them)."""
+    """Compile ``kernel`` for the argument types cmffc calls it with (or load them).
+
+    numba compiles a kernel once per argument type, and a read-only array is a type of
+    its own: `Robot.state`'s arrays are read-only, a kernel's results are not. A type
+    met first during a run would be loaded (or compiled) then, inside a driver's cycle:
+    each is made here instead (`tests/test_kernels.py` runs the shipped jobs and a
+    driver cycle and checks that no kernel gained a type).
+    """
     eye, pose = np.eye(3), np.eye(4)
     three, six, square = np.zeros(3), np.zeros(6), np.eye(6)
+    frozen_eye, frozen_six, frozen_square = _frozen(eye), _frozen(six), _frozen(square)
     if name == "cartesian_command":
-        for rotated in (True, False):
-            kernel(six, six, six, six, six + 1, six + 1, six, 0.01, eye, rotated, three, eye,
-                   three, eye, six)  # fmt: skip
+        for rotation in (eye, frozen_eye):  # a task frame's, or the identity (read-only)
+            kernel(six, six, six, six, six + 1, six + 1, six, 0.01, rotation, True, three,
+                   eye, three, eye, six)  # fmt: skip
     elif name == "jacobian_inverse":
         kernel(square)
+        kernel(frozen_square)  # a state's Jacobian
+    elif name == "inverse_and_diagonal":
+        kernel(square, square)
+        kernel(frozen_square, frozen_square)  # a state's Jacobian and inertia
+    elif name == "inertia_diagonal":
+        kernel(square, square)
+        kernel(square, frozen_square)  # J^-1 made here, a state's inertia
     elif name == "servo_torque":
         kernel(three, eye, six, six, pose, six, six, square, square, six, six, six, six)
+        # the reference is the controller's; the rest a state's, but for its J^-1
+        kernel(three, eye, six, six, _frozen(pose), frozen_six, frozen_six, frozen_square,
+               square, frozen_six, frozen_six, six, six)  # fmt: skip
     elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
-    elif name == "rkg_last":
+    else:  # rkg_last
         kernel(six, six, six, six, six, 0.001)
-    else:  # inertia_diagonal, inverse_and_diagonal
-        kernel(square, square)
 
 
 def active(name: str) -> Any | None:
