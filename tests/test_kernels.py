@@ -187,7 +187,7 @@ def test_singular_jacobian_refused_by_either_path(backend, backend_restored) -> 
         # the task frame turns with the sphere; its adaptive policy feeds each rounding
         # back: on the numpy path alone, the object's stiffness 1 ulp larger moves the
         # 10-s job's force by 3.3e-9 N, as much as the kernels' last digits do
-        ("polish-sphere-ur5", {"simulation.duration": 2.5}, 1e-9),
+        ("polish-sphere-ur5", {"simulation.duration": 3.5}, 1e-9),  # its stroke from 1.8 s
     ],
 )
 def test_runs_give_the_same_traces_with_either_backend(case, changes, rel, backend_restored):
@@ -296,7 +296,7 @@ compiled = kernels._kernels()
 warmed = {name: set(k.signatures) for name, k in compiled.items()}
 for case, changes in [
     ("cmffc-critical", {"simulation.duration": 2.0}),
-    ("polish-sphere-ur5", {"simulation.duration": 3.5}),  # the stroke starts at 2.8 s
+    ("polish-sphere-ur5", {"simulation.duration": 3.5}),  # its stroke starts at 1.8 s
     ("polish-plane-ur5", {"simulation.duration": 3.5}),
     ("polish-sphere-panda", {"simulation.duration": 3.5}),
 ]:
@@ -320,3 +320,33 @@ def test_no_kernel_meets_an_argument_type_it_was_not_warmed_for() -> None:
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout == "", f"types met after the warm-up:\n{done.stdout}"
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_great_circle_and_carried_match_the_numpy_code(how, rng, backend_restored) -> None:
+    from cmffc.model.spatial import axis_rotation, cross3
+
+    circle, carried = _kernel("great_circle", how), _kernel("carried", how)
+    for _ in range(50):
+        center, start = rng.normal(size=3), rng.normal(size=3)
+        tangent, distance = rng.normal(size=3), float(rng.uniform(0.0, 0.5))
+        # Sphere.along's numpy code
+        r = start - center
+        radius = math.sqrt(float(r @ r))
+        n0 = r / radius
+        t = tangent - float(tangent @ n0) * n0
+        turn = axis_rotation(cross3(n0, t / math.sqrt(float(t @ t))), distance / radius)
+        point, rotation = circle(start, center, tangent, distance)
+        assert_close(rotation, turn, 1e-12, f"{how}: great-circle rotation")
+        assert_close(point, center + turn @ r, 1e-12, f"{how}: great-circle point")
+        # Supervisor._along_path's numpy code
+        task0, base = pin.exp3(rng.normal(size=3)), pin.exp3(rng.normal(size=3))
+        normal, velocity, acceleration = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        task, force, vel, acc, turned = carried(
+            turn, task0, normal, 7.0, velocity, acceleration, base
+        )
+        assert_close(task, turn @ task0, 1e-12, "task frame")
+        assert_close(force, 7.0 * (turn @ normal), 1e-12, "desired force")
+        assert_close(vel, np.concatenate((turn @ velocity, np.zeros(3))), 1e-12, "velocity")
+        assert_close(acc, np.concatenate((turn @ acceleration, np.zeros(3))), 1e-12, "accel")
+        assert_close(turned, turn @ base, 1e-12, "orientation")

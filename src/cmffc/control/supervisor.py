@@ -50,10 +50,14 @@ from cmffc.control.paths import Path, SurfaceJob, _stroke, tool_rotation
 from cmffc.control.references import Approach414
 from cmffc.control.types import Mode
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.spatial import CartesianReference, axis_rotation, cross3, minimal_rotation
 from cmffc.world.surfaces import Surface
 
 __all__ = ["JobSupervisor", "Phase", "Supervisor"]
+
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 APPROACH: Mode = "approach"
 COMPLIANCE: Mode = "compliance"
@@ -470,12 +474,23 @@ class Supervisor:
             position, turn = self.plane.along(d.position, shift / distance, distance)
         else:
             position, turn = d.position.copy(), np.eye(3)
+        base = self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation
+        kernel = compiled_kernel("carried")
+        if kernel is not None:  # the same arithmetic as below, in one compiled call
+            task0 = _EYE3 if self._task0 is None else self._task0
+            task, force, vel, acc, rotation = kernel(
+                turn, task0, self.plane.normal, self.desired_force, velocity, acceleration, base
+            )
+            if self._task0 is not None:
+                self.task_rotation = task
+            self.desired_wrench[:3] = force
+            return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
         if self._task0 is not None:
             self.task_rotation = turn @ self._task0
         self.desired_wrench[:3] = self.desired_force * (turn @ self.plane.normal)
         vel, acc = np.zeros(6), np.zeros(6)
         vel[:3], acc[:3] = turn @ velocity, turn @ acceleration  # along the surface
-        rotation = turn @ (self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation)
+        rotation = turn @ base
         return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
 
     def _lean(self, t: float) -> np.ndarray:

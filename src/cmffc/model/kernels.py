@@ -13,6 +13,9 @@ here do the same arithmetic in one compiled call each, with numba:
   (``inverse_and_diagonal``: both in one call, as the critical damping asks for them);
 * ``servo_torque``: the resolved-acceleration servo of Eq. (8) for a 6-joint arm, which
   a simulation runs at every servo step;
+* ``great_circle``, ``carried``: a polishing path's sample on a sphere, carried along
+  the great circle with the task frame, the desired force and the path's motion
+  (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`);
 * ``rkg_stage``, ``rkg_last``: the vector arithmetic of a Runge-Kutta-Gill step between
   its four evaluations of the dynamics (`cmffc.sim.plant.rkg_step`), which stay in
   Pinocchio.
@@ -361,6 +364,91 @@ def _servo_torque(
     return tau
 
 
+def _great_circle(
+    start: np.ndarray, center: np.ndarray, tangent: np.ndarray, distance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""A point ``distance`` [m] along the great circle from ``start`` towards ``tangent``.
+
+    The circle is about ``center`` at ``start``'s radius; the rotation (3×3) carries
+    ``start``'s normal there: about $n_0 \times \hat t$ by distance / radius, with
+    $\hat t$ the tangent's part perpendicular to $n_0$ (`cmffc.world.surfaces.Sphere.along`).
+    """
+    r0, r1, r2 = start[0] - center[0], start[1] - center[1], start[2] - center[2]
+    radius = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    n0, n1, n2 = r0 / radius, r1 / radius, r2 / radius
+    along = tangent[0] * n0 + tangent[1] * n1 + tangent[2] * n2
+    t0, t1, t2 = tangent[0] - along * n0, tangent[1] - along * n1, tangent[2] - along * n2
+    size = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    t0, t1, t2 = t0 / size, t1 / size, t2 / size
+    x, y, z = n1 * t2 - n2 * t1, n2 * t0 - n0 * t2, n0 * t1 - n1 * t0
+    angle = distance / radius
+    s, c = math.sin(angle), math.cos(angle)
+    v = 1.0 - c
+    rotation = np.empty((3, 3))
+    rotation[0, 0], rotation[0, 1], rotation[0, 2] = (
+        c + v * x * x,
+        v * x * y - s * z,
+        v * x * z + s * y,
+    )
+    rotation[1, 0], rotation[1, 1], rotation[1, 2] = (
+        v * x * y + s * z,
+        c + v * y * y,
+        v * y * z - s * x,
+    )
+    rotation[2, 0], rotation[2, 1], rotation[2, 2] = (
+        v * x * z - s * y,
+        v * y * z + s * x,
+        c + v * z * z,
+    )
+    point = np.empty(3)
+    for i in range(3):
+        point[i] = center[i] + (rotation[i, 0] * r0 + rotation[i, 1] * r1 + rotation[i, 2] * r2)
+    return point, rotation
+
+
+def _carried(
+    turn: np.ndarray,
+    task0: np.ndarray,
+    normal: np.ndarray,
+    force: float,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+    rotation: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A path's sample carried along the surface by ``turn`` (3×3).
+
+    Returns ``turn @ task0`` (the task frame), ``force * (turn @ normal)`` [N] (the desired
+    force), the velocity [m/s] and acceleration [m/s²] turned, as 6-vectors with zero
+    rotation, and ``turn @ rotation`` (the desired orientation).
+    """
+    task = np.empty((3, 3))
+    turned = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            task[i, j] = (
+                turn[i, 0] * task0[0, j] + turn[i, 1] * task0[1, j] + turn[i, 2] * task0[2, j]
+            )
+            turned[i, j] = (
+                turn[i, 0] * rotation[0, j]
+                + turn[i, 1] * rotation[1, j]
+                + turn[i, 2] * rotation[2, j]
+            )
+    wanted = np.empty(3)
+    vel = np.zeros(6)
+    acc = np.zeros(6)
+    for i in range(3):
+        wanted[i] = force * (
+            turn[i, 0] * normal[0] + turn[i, 1] * normal[1] + turn[i, 2] * normal[2]
+        )
+        vel[i] = turn[i, 0] * velocity[0] + turn[i, 1] * velocity[1] + turn[i, 2] * velocity[2]
+        acc[i] = (
+            turn[i, 0] * acceleration[0]
+            + turn[i, 1] * acceleration[1]
+            + turn[i, 2] * acceleration[2]
+        )
+    return task, wanted, vel, acc, turned
+
+
 #: Gill's coefficients of the Runge-Kutta-Gill step, as `cmffc.sim.plant.rkg_step` forms them
 _R2 = math.sqrt(0.5)
 _GILL_A, _GILL_B, _GILL_C = _R2 - 0.5, 1.0 - _R2, 1.0 + _R2
@@ -418,6 +506,8 @@ _SOURCES = {
     "inertia_diagonal": _inertia_diagonal,
     "inverse_and_diagonal": _inverse_and_diagonal,
     "servo_torque": _servo_torque,
+    "great_circle": _great_circle,
+    "carried": _carried,
     "rkg_stage": _rkg_stage,
     "rkg_last": _rkg_last,
 }
@@ -522,6 +612,10 @@ def _warm(name: str, kernel: Any) -> None:
         # the reference is the controller's; the rest a state's, but for its J^-1
         kernel(three, eye, six, six, _frozen(pose), frozen_six, frozen_six, frozen_square,
                square, frozen_six, frozen_six, six, six)  # fmt: skip
+    elif name == "great_circle":
+        kernel(three + 1.0, three, np.array([1.0, 0.0, 0.0]), 0.01)
+    elif name == "carried":
+        kernel(eye, eye, three, 1.0, three, three, eye)
     elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
     else:  # rkg_last

@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.spatial import axis_rotation, cross3
 
 __all__ = ["Cylinder", "Plane", "Sphere", "Surface", "material"]
@@ -426,6 +427,9 @@ class Sphere(Surface):
         ``tangent``, at ``start``'s radius; the rotation (3×3) carries ``start``'s normal
         (and a frame attached to it) there.
         """
+        kernel = compiled_kernel("great_circle")
+        if kernel is not None:  # the same arithmetic as below, in one compiled call
+            return kernel(start, self.center, tangent, distance)  # type: ignore[no-any-return]
         r = start - self.center
         radius = math.sqrt(float(r @ r))
         n0 = r / radius
