@@ -114,6 +114,24 @@ def _log3(r: np.ndarray, out: np.ndarray, at: int) -> None:
     out[at], out[at + 1], out[at + 2] = t * a0, t * a1, t * a2
 
 
+def _mul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The 3×3 product a b (of the upper-left 3×3 blocks)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
+
+
+def _mul3t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The 3×3 product a bᵀ (of the upper-left 3×3 blocks: a pose's rotation, say)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[j, 0] + a[i, 1] * b[j, 1] + a[i, 2] * b[j, 2]
+    return out
+
+
 def _cartesian_command(
     offset: np.ndarray,
     wrench: np.ndarray,
@@ -200,22 +218,8 @@ def _cartesian_command(
         position[i] = desired_position[i] + new_offset[i]
     turn = np.empty((3, 3))
     _exp3(new_offset[3], new_offset[4], new_offset[5], turn)
-    command_rotation = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            command_rotation[i, j] = (
-                turn[i, 0] * desired_rotation[0, j]
-                + turn[i, 1] * desired_rotation[1, j]
-                + turn[i, 2] * desired_rotation[2, j]
-            )
-    step = np.empty((3, 3))  # R(k) R(k-1)^T
-    for i in range(3):
-        for j in range(3):
-            step[i, j] = (
-                command_rotation[i, 0] * last_rotation[j, 0]
-                + command_rotation[i, 1] * last_rotation[j, 1]
-                + command_rotation[i, 2] * last_rotation[j, 2]
-            )
+    command_rotation = _mul3(turn, desired_rotation)
+    step = _mul3t(command_rotation, last_rotation)  # R(k) R(k-1)^T
     velocity = np.empty(6)
     for i in range(3):
         velocity[i] = (position[i] - last_position[i]) / dt
@@ -335,14 +339,7 @@ def _servo_torque(
     err = np.empty(6)
     for i in range(3):
         err[i] = ref_position[i] - pose[i, 3]
-    turn = np.empty((3, 3))  # R_c R^T
-    for i in range(3):
-        for j in range(3):
-            turn[i, j] = (
-                ref_rotation[i, 0] * pose[j, 0]
-                + ref_rotation[i, 1] * pose[j, 1]
-                + ref_rotation[i, 2] * pose[j, 2]
-            )
+    turn = _mul3t(ref_rotation, pose)  # R_c R^T
     _log3(turn, err, 3)
     acc = np.empty(6)
     for i in range(6):
@@ -421,18 +418,8 @@ def _carried(
     force), the velocity [m/s] and acceleration [m/s²] turned, as 6-vectors with zero
     rotation, and ``turn @ rotation`` (the desired orientation).
     """
-    task = np.empty((3, 3))
-    turned = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            task[i, j] = (
-                turn[i, 0] * task0[0, j] + turn[i, 1] * task0[1, j] + turn[i, 2] * task0[2, j]
-            )
-            turned[i, j] = (
-                turn[i, 0] * rotation[0, j]
-                + turn[i, 1] * rotation[1, j]
-                + turn[i, 2] * rotation[2, j]
-            )
+    task = _mul3(turn, task0)
+    turned = _mul3(turn, rotation)
     wanted = np.empty(3)
     vel = np.zeros(6)
     acc = np.zeros(6)
@@ -568,7 +555,7 @@ def _kernels() -> dict[str, Any]:
         jit = numba.njit(cache=True, error_model="numpy", nogil=True)
         # the kernels call these helpers: compiled, they take their place for good (numba
         # reads a kernel's globals whenever it compiles it for new argument types)
-        helpers = ("_exp3", "_log3", "_jacobian_inverse", "_inertia_diagonal")
+        helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal")
         globals().update({name: jit(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
         for name, kernel in _compiled.items():  # compile (or load from the cache) now
