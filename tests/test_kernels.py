@@ -350,3 +350,101 @@ def test_great_circle_and_carried_match_the_numpy_code(how, rng, backend_restore
         assert_close(vel, np.concatenate((turn @ velocity, np.zeros(3))), 1e-12, "velocity")
         assert_close(acc, np.concatenate((turn @ acceleration, np.zeros(3))), 1e-12, "accel")
         assert_close(turned, turn @ base, 1e-12, "orientation")
+
+
+def _planes_through(point: np.ndarray, rng: np.random.Generator) -> list[object]:
+    """Flat objects through ``point`` (so a pose near it touches): plain, rubbing, layered."""
+    from cmffc.world.surfaces import Plane
+
+    normal = rng.normal(size=3)
+    surface = point + 2e-3 * normal / np.linalg.norm(normal)  # the tool 2 mm deep
+    return [
+        Plane(surface, normal, 5e3, 40.0),
+        Plane(surface, normal, 5e3, 40.0, friction=0.3, slip_speed=2e-3),
+        Plane(surface, normal, 2e3, 10.0, 1e-3, 2e4, 80.0, friction=0.1),  # through a layer
+    ]
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_flat_contact_torque_matches_the_plants_derivative(how, rng, backend_restored) -> None:
+    # the kernel's law against Plane.force and the numpy derivative's J^T f, pulling and
+    # pressing, in and out of contact, with friction and through a layer
+    from cmffc.sim.plant import Plant
+
+    robot = puma560()
+    torque = _kernel("flat_contact_torque", how)
+    touching = 0
+    for q in random_poses(robot, rng, 12):
+        for plane in _planes_through(robot.pose(q)[:3, 3], rng):
+            plant = Plant(robot, plane)
+            assert plant._flat is not None
+            for _ in range(4):
+                qd, tau = rng.normal(size=6), rng.normal(size=6) * 10.0
+                kernels.use("python")
+                want = plant.derivative(np.concatenate((q, qd)), tau)[6:]
+                jacobian, position = robot.tool_jacobian_point(q)
+                total = torque(jacobian, qd, position, tau, *plant._flat)
+                got = robot.forward_dynamics_unchecked(q, qd, total, None)
+                assert_close(got, want, 1e-12, f"{how}: q'' on a flat object")
+                touching += plane.force(*robot.tool_point_motion(q, qd)) is not None
+                if how == "numba":  # and through the plant's compiled path
+                    kernels.use("numba")
+                    got = plant._flat_acceleration(np.concatenate((q, qd)), tau)
+                    assert_close(got, want, 1e-12, "Plant._flat_acceleration")
+    assert 40 <= touching <= 130  # both sides of the contact were met
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_arm_rkg_stages_match_the_numpy_step(how, rng, backend_restored) -> None:
+    from cmffc.sim.plant import Plant, rkg_step
+
+    robot = puma560()
+    stage, last = _kernel("rkg_arm_stage", how), _kernel("rkg_arm_last", how)
+    for q in random_poses(robot, rng, 5):
+        plane = _planes_through(robot.pose(q)[:3, 3], rng)[1]
+        plant = Plant(robot, plane)
+        y, tau, h = np.concatenate((q, rng.normal(size=6))), rng.normal(size=6), 1e-3
+        kernels.use("python")
+        want = rkg_step(lambda z: plant.derivative(z, tau), y, h)  # noqa: B023
+
+        def qdd(z):
+            return plant.derivative(z, tau)[6:]  # noqa: B023
+
+        k1, z = stage(y, y, y, qdd(y), h, 1)
+        k2, z = stage(y, k1, z, qdd(z), h, 2)
+        k3, z = stage(y, k2, z, qdd(z), h, 3)
+        assert_close(last(y, k1, k2, k3, z, qdd(z), h), want, 1e-12, f"{how}: arm RKG step")
+        if how == "numba":  # and through Plant.advance, three steps
+            for _ in range(2):
+                want = rkg_step(lambda z: plant.derivative(z, tau), want, h)  # noqa: B023
+            kernels.use("numba")
+            assert_close(plant.advance(y, tau, h, 3), want, 1e-12, "Plant.advance on numba")
+
+
+def test_the_tool_point_follows_each_pass_in_a_copy_of_the_robot_too() -> None:
+    # tool_jacobian_point reads a placement it holds on to: a copy must not read the
+    # original's (deepcopy and pickle give the copy data of its own)
+    import copy
+    import pickle
+
+    robot = puma560()
+    q = np.array([0.1, -0.5, 0.3, 0.2, 0.4, -0.1])
+    robot.tool_jacobian_point(q)
+    for twin in (copy.deepcopy(robot), pickle.loads(pickle.dumps(robot)), robot):
+        for dq in (0.1, -0.2):
+            jacobian, position = twin.tool_jacobian_point(q + dq)
+            assert_close(position, twin.pose(q + dq)[:3, 3], 1e-14, "tool point")
+            assert_close(jacobian, twin.jacobian(q + dq), 1e-14, "tool Jacobian")
+
+
+def test_a_measurement_takes_the_pose_and_wrench_of_one_pass(rng) -> None:
+    from cmffc.sim.plant import Plant
+
+    robot = puma560()
+    for q in random_poses(robot, rng, 5):
+        plant = Plant(robot, _planes_through(robot.pose(q)[:3, 3], rng)[1])
+        qd = rng.normal(size=6) * 1e-3  # slow: pressing, not pulling away
+        wrench, pose = plant.wrench_and_pose(q, qd)
+        assert_close(pose, robot.pose(q), 1e-14, "pose")
+        assert_close(wrench, plant.wrench(q, qd), 1e-14, "wrench")
+        assert np.any(wrench != 0.0)

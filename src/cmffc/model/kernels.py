@@ -18,7 +18,11 @@ here do the same arithmetic in one compiled call each, with numba:
   (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`);
 * ``rkg_stage``, ``rkg_last``: the vector arithmetic of a Runge-Kutta-Gill step between
   its four evaluations of the dynamics (`cmffc.sim.plant.rkg_step`), which stay in
-  Pinocchio.
+  Pinocchio; ``rkg_arm_stage``, ``rkg_arm_last``: the same for an arm's state from its
+  joint accelerations alone (`cmffc.sim.plant.Plant.advance`);
+* ``flat_contact_torque``: a flat object's contact force on the tool point (Eq. 12 and
+  friction, `cmffc.world.surfaces.Plane.force`) mapped to the joints, $\tau + J_v^T f$,
+  between the plant's two Pinocchio calls (the tool Jacobian, then ABA).
 
 numba is optional (``pip install 'cmffc[fast]'``). Without it, or with the backend set to
 ``"python"``, cmffc runs the numpy code these kernels replace, which stays the reference:
@@ -483,6 +487,106 @@ def _rkg_last(
     return out
 
 
+def _rkg_arm_stage(
+    y: np.ndarray, k_last: np.ndarray, z: np.ndarray, acceleration: np.ndarray, h: float, stage: int
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""`_rkg_stage` for an arm's state $y = (q, \dot q)$, from the joint accelerations.
+
+    The derivative at the stage's point ``z`` is $(\dot q_z, \ddot q)$, with
+    $\ddot q$ = ``acceleration`` (n,): the plant gives only that, and no (2n,) vector
+    is assembled for it. The operations are `_rkg_stage`'s, in its order.
+    """
+    size = y.size
+    n = acceleration.size
+    k = np.empty(size)
+    out = np.empty(size)
+    for i in range(size):
+        ki = h * (z[n + i] if i < n else acceleration[i - n])
+        k[i] = ki
+        if stage == 1:
+            out[i] = y[i] + 0.5 * ki
+        elif stage == 2:
+            out[i] = y[i] + _GILL_A * k_last[i] + _GILL_B * ki
+        else:
+            out[i] = y[i] - _R2 * k_last[i] + _GILL_C * ki
+    return k, out
+
+
+def _rkg_arm_last(
+    y: np.ndarray,
+    k1: np.ndarray,
+    k2: np.ndarray,
+    k3: np.ndarray,
+    z: np.ndarray,
+    acceleration: np.ndarray,
+    h: float,
+) -> np.ndarray:
+    """`_rkg_last` for an arm's state, from the last stage's point and accelerations."""
+    size = y.size
+    n = acceleration.size
+    out = np.empty(size)
+    for i in range(size):
+        k4 = h * (z[n + i] if i < n else acceleration[i - n])
+        out[i] = y[i] + (k1[i] + _GILL_D * k2[i] + _GILL_E * k3[i] + k4) / 6.0
+    return out
+
+
+def _flat_contact_torque(
+    jacobian: np.ndarray,
+    qd: np.ndarray,
+    position: np.ndarray,
+    tau: np.ndarray,
+    normal: np.ndarray,
+    level: float,
+    stiffness: float,
+    damping: float,
+    layer: float,
+    inner_stiffness: float,
+    inner_damping: float,
+    friction: float,
+    slip_speed: float,
+) -> np.ndarray:
+    r"""The joint torques $\tau + J_v^T f$ with a flat object's force f on the tool point.
+
+    The law is `cmffc.world.surfaces.Plane.force`'s (Eq. 12 along the plane's outward
+    ``normal``, the layer, regularised Coulomb friction), at the tool point ``position``
+    [m] with the velocity $v = J_v\dot q$ [m/s] ($J_v$ the Jacobian's linear rows, base
+    frame, ``jacobian`` 6×n): depth $\delta$ = ``level`` − n·p [m], force
+    $K_m\delta - B_m n\cdot v$ (below a top layer ``layer`` [m] thick,
+    $K_m t + K_2(\delta - t) - B_2 n\cdot v$; ``layer`` = inf for one material), none
+    where it is not > 0. Returns a new (n,) array [N·m]; ``tau`` itself where there is no
+    contact force.
+    """
+    n = tau.size
+    out = np.empty(n)
+    v0 = v1 = v2 = 0.0
+    for j in range(n):
+        out[j] = tau[j]
+        v0 += jacobian[0, j] * qd[j]
+        v1 += jacobian[1, j] * qd[j]
+        v2 += jacobian[2, j] * qd[j]
+    n0, n1, n2 = normal[0], normal[1], normal[2]
+    depth = level - (n0 * position[0] + n1 * position[1] + n2 * position[2])
+    if depth <= 0.0:
+        return out
+    along = n0 * v0 + n1 * v1 + n2 * v2
+    if depth > layer:
+        force = stiffness * layer + inner_stiffness * (depth - layer) + inner_damping * -along
+    else:
+        force = stiffness * depth + damping * -along
+    if not force > 0.0:  # pulling (or NaN): no contact force, as Plane.force gives None
+        return out
+    f0, f1, f2 = force * n0, force * n1, force * n2
+    if friction > 0.0:
+        s0, s1, s2 = v0 - along * n0, v1 - along * n1, v2 - along * n2
+        speed = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2 + slip_speed * slip_speed)
+        scale = friction * force / speed
+        f0, f1, f2 = f0 - scale * s0, f1 - scale * s1, f2 - scale * s2
+    for j in range(n):
+        out[j] = tau[j] + (f0 * jacobian[0, j] + f1 * jacobian[1, j] + f2 * jacobian[2, j])
+    return out
+
+
 # --------------------------------------------------------------------------------------
 # The switch
 # --------------------------------------------------------------------------------------
@@ -497,6 +601,9 @@ _SOURCES = {
     "carried": _carried,
     "rkg_stage": _rkg_stage,
     "rkg_last": _rkg_last,
+    "rkg_arm_stage": _rkg_arm_stage,
+    "rkg_arm_last": _rkg_arm_last,
+    "flat_contact_torque": _flat_contact_torque,
 }
 _compiled: dict[str, Any] | None = None
 _chosen: str | None = None
@@ -605,8 +712,15 @@ def _warm(name: str, kernel: Any) -> None:
         kernel(eye, eye, three, 1.0, three, three, eye)
     elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
-    else:  # rkg_last
+    elif name == "rkg_last":
         kernel(six, six, six, six, six, 0.001)
+    elif name == "rkg_arm_stage":
+        kernel(six, six, six, three, 0.001, 1)
+    elif name == "rkg_arm_last":
+        kernel(six, six, six, six, six, three, 0.001)
+    else:  # flat_contact_torque
+        kernel(square, six, three, six, np.array([0.0, 0.0, 1.0]), 0.0, 1.0, 0.0, math.inf,
+               1.0, 0.0, 0.0, 1e-3)  # fmt: skip
 
 
 def active(name: str) -> Any | None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -143,6 +144,7 @@ class Robot:
                 f"friction has {friction.viscous.shape} coefficients for a {self.n}-joint arm"
             )
         self.data = self.model.createData()
+        self._tool_placement: tuple[pin.Data, pin.SE3] | None = None
         self._n = self.n
         self._zero = np.zeros(self.n)
         self._state_key = b""
@@ -285,6 +287,42 @@ class Robot:
         placement = pin.updateFramePlacement(self.model, self.data, self._fid)
         velocity = pin.getFrameVelocity(self.model, self.data, self._fid, _LWA)
         return np.array(placement.translation), np.array(velocity.linear)
+
+    def tool_jacobian_point(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The tool Jacobian (6×n, base frame) and the tool point [m], (3,): one pass.
+
+        computeFrameJacobian runs the forward kinematics and places the tool frame, so
+        the point comes with the Jacobian; no argument checks (the plant's hot path).
+        """
+        data = self.data
+        jacobian = pin.computeFrameJacobian(self.model, data, q, self._fid, _LWA)
+        return jacobian, self._placement(data).translation.copy()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a copy (pickle, deepcopy) gets data of its own: the held placement is not its
+        state = self.__dict__.copy()
+        state["_tool_placement"] = None
+        return state
+
+    def _placement(self, data: pin.Data) -> pin.SE3:
+        """The tool frame's placement in ``data`` (a reference: it follows each pass)."""
+        held = self._tool_placement
+        if held is None or held[0] is not data:  # first use, or a new data (a copy)
+            held = self._tool_placement = (data, data.oMf[self._fid])
+        return held[1]
+
+    def tool_pose_and_motion(
+        self, q: np.ndarray, qd: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tool pose (4×4 [m]) with `tool_point_motion()`'s point [m] and velocity [m/s].
+
+        One kinematic pass for what a plant's measurement needs; no argument checks.
+        """
+        pin.forwardKinematics(self.model, self.data, q, qd)
+        placement = pin.updateFramePlacement(self.model, self.data, self._fid)
+        velocity = pin.getFrameVelocity(self.model, self.data, self._fid, _LWA)
+        pose = np.array(placement.homogeneous)
+        return pose, np.array(placement.translation), np.array(velocity.linear)
 
     def inertia(self, q: npt.ArrayLike) -> np.ndarray:
         """Joint-space inertia M(q), n×n, motor armature included."""

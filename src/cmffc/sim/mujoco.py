@@ -870,6 +870,10 @@ class MujocoArm(ServoedArm):
         # is in balance, so the object exerts the opposite
         return np.concatenate((-(rotation @ force), -(rotation @ torque)))
 
+    def _wrench_and_pose(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The F/T sensor's wrench (`_wrench()`) and the tool pose from Pinocchio (4×4 [m])."""
+        return self._wrench(q, qd), self.robot.pose(q)
+
     def _normal_force(self, q: np.ndarray, qd: np.ndarray) -> float:
         position = self.robot.pose(q)[:3, 3]
         normal = self.plane.surface_normal(position)

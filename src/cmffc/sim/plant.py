@@ -21,7 +21,7 @@ from cmffc.exceptions import ConfigError, SimulationDiverged, SingularityError
 from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.robot import Robot, RobotState
 from cmffc.model.spatial import CartesianReference, JointReference
-from cmffc.world.surfaces import Surface
+from cmffc.world.surfaces import Plane, Surface
 
 __all__ = [
     "MAX_JOINT_SPEED",
@@ -76,17 +76,57 @@ class Plant:
 
     def __init__(self, robot: Robot, plane: Surface) -> None:
         self.robot, self.plane, self.n = robot, plane, robot.n
+        # a flat object's contact law as numbers, for the compiled kernel (Plane's own
+        # law only: a subclass may change it)
+        self._flat: tuple[Any, ...] | None = None
+        if type(plane) is Plane:
+            layer = plane.layer_depth
+            self._flat = (
+                plane.normal, float(plane.normal @ plane.point), plane.stiffness,
+                plane.damping, math.inf if layer is None else layer, plane.inner_stiffness,
+                plane.inner_damping, plane.friction, plane.slip_speed,
+            )  # fmt: skip
 
     def advance(self, y: np.ndarray, tau: np.ndarray, h: float, steps: int) -> np.ndarray:
         """The state after ``steps`` Runge–Kutta–Gill steps of ``h`` [s] under held ``tau``."""
+        stage = compiled_kernel("rkg_arm_stage") if self._flat is not None else None
+        if stage is not None:  # a flat object: the same step, with compiled arithmetic
+            last = compiled_kernel("rkg_arm_last")
+            assert last is not None  # the stages' backend gives both
+            qdd = self._flat_acceleration
+            for _ in range(steps):
+                k1, z = stage(y, y, y, qdd(y, tau), h, 1)
+                k2, z = stage(y, k1, z, qdd(z, tau), h, 2)
+                k3, z = stage(y, k2, z, qdd(z, tau), h, 3)
+                y = last(y, k1, k2, k3, z, qdd(z, tau), h)
+            return y
         for _ in range(steps):
             y = rkg_step(lambda z: self.derivative(z, tau), y, h)
         return y
+
+    def _flat_acceleration(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ [rad/s²] at ``y`` on a flat object: `derivative()`'s second half, compiled.
+
+        Two Pinocchio calls (the tool Jacobian with the tool point, then ABA) and one
+        kernel between them for the contact force's torques, with the tool's velocity
+        taken as J q̇ instead of from a second kinematic pass.
+        """
+        n, robot = self.n, self.robot
+        q, qd = y[:n], y[n:]
+        jacobian, position = robot.tool_jacobian_point(q)
+        torque = compiled_kernel("flat_contact_torque")
+        total = torque(jacobian, qd, position, tau, *self._flat)  # type: ignore[misc]
+        return robot.forward_dynamics_unchecked(q, qd, total, None)
 
     def wrench(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The object's wrench on the tool [N; N·m] at joint state (q, q̇)."""
         position, velocity = self.robot.tool_point_motion(q, qd)
         return self.plane.wrench(position, velocity)
+
+    def wrench_and_pose(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`wrench()` and the tool pose (4×4 [m]) at (q, q̇), from one kinematic pass."""
+        pose, position, velocity = self.robot.tool_pose_and_motion(q, qd)
+        return self.plane.wrench(position, velocity), pose
 
     def derivative(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ẏ = (q̇, q̈) under joint torques ``tau`` [N·m] and the object's force."""
@@ -229,12 +269,12 @@ class ServoedArm:
 
     def measure(self) -> Measurement:
         """The joint state, the true wrench and the tool pose now."""
-        n, robot = self.joints, self.robot
+        n = self.joints
         q, qd = self.y[:n].copy(), self.y[n:].copy()
         local = None
         if self.local_force:  # along the local normal, not the first contact's
             local = self._normal_force(q, qd)
-        wrench, pose = self._wrench(q, qd), robot.pose(q)
+        wrench, pose = self._wrench_and_pose(q, qd)
         sensed = None if self._sensed is None else self._sensed.at(self._tick)
         return Measurement(q, qd, wrench, pose, local, sensed)
 
@@ -242,7 +282,7 @@ class ServoedArm:
         """What the force sensor sees now: the wrench on the tool and the tool pose."""
         n, y = self.joints, self.y
         q, qd = y[:n].copy(), y[n:].copy()
-        return self._wrench(q, qd), self.robot.pose(q)
+        return self._wrench_and_pose(q, qd)
 
     # the physics: what another engine's plant replaces (`cmffc.sim.mujoco.MujocoArm`)
     def _advance(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -252,6 +292,10 @@ class ServoedArm:
     def _wrench(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The object's wrench on the tool [N; N·m], base frame, at the current state."""
         return self.plant.wrench(q, qd)
+
+    def _wrench_and_pose(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`_wrench()` and the tool pose (4×4 [m]): what a measurement takes, in one pass."""
+        return self.plant.wrench_and_pose(q, qd)
 
     def _normal_force(self, q: np.ndarray, qd: np.ndarray) -> float:
         """The contact force along the local normal [N] at the current state."""
@@ -309,7 +353,7 @@ def _speed(y: np.ndarray, n: int) -> float:
     values = y.tolist()
     if not math.isfinite(sum(values)):
         return math.nan
-    return float(max(abs(v) for v in values[n:]))
+    return float(max(map(abs, values[n:])))
 
 
 def _start(robot: Robot, q0: npt.ArrayLike) -> np.ndarray:
