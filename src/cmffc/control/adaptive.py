@@ -185,6 +185,9 @@ class AdaptiveDamping:
             name: np.log(getattr(settings, name))
             for name in ("stiffness_grid", "damping_table", "speed_table")
         }
+        # each table's last lookup (stiffness, value): the design stiffness it is asked at
+        # changes only when the estimate does, and a stroke asks at every sample
+        self._looked_up: dict[str, tuple[float, float]] = {}
 
     def reset(self) -> None:
         """Forget the object."""
@@ -363,10 +366,15 @@ class AdaptiveDamping:
 
     def _table(self, table: str, stiffness: float) -> float:
         """A table of the settings (``damping_table``, ``speed_table``) at ``stiffness``."""
+        last = self._looked_up.get(table)
+        if last is not None and last[0] == stiffness:
+            return last[1]
         grid = self.settings.stiffness_grid
         k = min(max(stiffness, grid[0]), grid[-1])
         logs = self._logs
-        return float(np.exp(np.interp(math.log(k), logs["stiffness_grid"], logs[table])))
+        value = float(np.exp(np.interp(math.log(k), logs["stiffness_grid"], logs[table])))
+        self._looked_up[table] = (stiffness, value)
+        return value
 
     def _push_cap(self) -> float:
         """The push speed allowed now [m/s].

@@ -76,6 +76,7 @@ class ObjectEstimator:
         self._theta = np.zeros(3)
         self._p = np.diag(_PRIOR_VARIANCE)
         self._history: list[float] = []
+        self._verdict: bool | None = None  # `converged`, until the history changes
         self._last: float | None = None
         self._origin: float | None = None
         self._updates = 0
@@ -90,7 +91,7 @@ class ObjectEstimator:
         converged (with an unknown c the first samples of a contact move it a lot).
         """
         self._origin, self._last = None, None
-        self._history = []
+        self._history, self._verdict = [], None
         self._theta[0] = 0.0
         self._p[0, :] = 0.0
         self._p[:, 0] = 0.0
@@ -128,6 +129,11 @@ class ObjectEstimator:
         The fit's own values are judged, before the bounds clip them: a fit pinned at a
         bound (a negative stiffness read as the lowest) has not settled on anything.
         """
+        if self._verdict is None:  # asked every sample; the history changes at updates
+            self._verdict = self._settled()
+        return self._verdict
+
+    def _settled(self) -> bool:
         h, settle = self._history, self.settings.settle
         if len(h) < settle:
             return False
@@ -165,8 +171,9 @@ class ObjectEstimator:
             # the converged model mispredicts the force: the object changed (a coating
             # pressed through to the metal below, say); forget it and fit again
             self._p = np.diag(_PRIOR_VARIANCE)
-            self._history = []
+            self._history, self._verdict = [], None
             self._changes += 1
         self._theta = theta
         self._history.append(float(theta[1]) / _S0)  # unclipped: see converged
+        self._verdict = None
         self._updates += 1
