@@ -382,15 +382,9 @@ def test_flat_contact_torque_matches_the_plants_derivative(how, rng, backend_res
                 qd, tau = rng.normal(size=6), rng.normal(size=6) * 10.0
                 kernels.use("python")
                 want = plant.derivative(np.concatenate((q, qd)), tau)[6:]
-                jacobian, position = robot.tool_jacobian_point(q)
-                total = torque(jacobian, qd, position, tau, *plant._flat)
-                got = robot.forward_dynamics_unchecked(q, qd, total, None)
+                got = robot.forward_dynamics_at_tool(q, qd, torque, (tau, *plant._flat))
                 assert_close(got, want, 1e-12, f"{how}: q'' on a flat object")
                 touching += plane.force(*robot.tool_point_motion(q, qd)) is not None
-                if how == "numba":  # and through the plant's compiled path
-                    kernels.use("numba")
-                    got = plant._flat_acceleration(np.concatenate((q, qd)), tau)
-                    assert_close(got, want, 1e-12, "Plant._flat_acceleration")
     assert 40 <= touching <= 130  # both sides of the contact were met
 
 
@@ -422,19 +416,27 @@ def test_arm_rkg_stages_match_the_numpy_step(how, rng, backend_restored) -> None
 
 
 def test_the_tool_point_follows_each_pass_in_a_copy_of_the_robot_too() -> None:
-    # tool_jacobian_point reads a placement it holds on to: a copy must not read the
+    # forward_dynamics_at_tool reads a placement it holds on to: a copy must not read the
     # original's (deepcopy and pickle give the copy data of its own)
     import copy
     import pickle
 
     robot = puma560()
-    q = np.array([0.1, -0.5, 0.3, 0.2, 0.4, -0.1])
-    robot.tool_jacobian_point(q)
+    q, qd, tau = np.array([0.1, -0.5, 0.3, 0.2, 0.4, -0.1]), np.full(6, 0.2), np.ones(6)
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def torques(jacobian, velocity, point):
+        seen.append((jacobian.copy(), point.copy()))
+        return tau
+
+    robot.forward_dynamics_at_tool(q, qd, torques, ())
     for twin in (copy.deepcopy(robot), pickle.loads(pickle.dumps(robot)), robot):
         for dq in (0.1, -0.2):
-            jacobian, position = twin.tool_jacobian_point(q + dq)
-            assert_close(position, twin.pose(q + dq)[:3, 3], 1e-14, "tool point")
+            got = twin.forward_dynamics_at_tool(q + dq, qd, torques, ())
+            jacobian, point = seen[-1]
+            assert_close(point, twin.pose(q + dq)[:3, 3], 1e-14, "tool point")
             assert_close(jacobian, twin.jacobian(q + dq), 1e-14, "tool Jacobian")
+            assert_close(got, twin.forward_dynamics(q + dq, qd, tau), 1e-12, "q''")
 
 
 def test_a_measurement_takes_the_pose_and_wrench_of_one_pass(rng) -> None:

@@ -20,7 +20,7 @@ throughout cmffc:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -288,16 +288,6 @@ class Robot:
         velocity = pin.getFrameVelocity(self.model, self.data, self._fid, _LWA)
         return np.array(placement.translation), np.array(velocity.linear)
 
-    def tool_jacobian_point(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The tool Jacobian (6×n, base frame) and the tool point [m], (3,): one pass.
-
-        computeFrameJacobian runs the forward kinematics and places the tool frame, so
-        the point comes with the Jacobian; no argument checks (the plant's hot path).
-        """
-        data = self.data
-        jacobian = pin.computeFrameJacobian(self.model, data, q, self._fid, _LWA)
-        return jacobian, self._placement(data).translation.copy()
-
     def __getstate__(self) -> dict[str, Any]:
         # a copy (pickle, deepcopy) gets data of its own: the held placement is not its
         state = self.__dict__.copy()
@@ -405,6 +395,29 @@ class Robot:
         if self.friction is not None:
             total = total + self.friction.torque(qd)
         return np.array(pin.aba(self.model, self.data, q, qd, total))
+
+    def forward_dynamics_at_tool(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        torques: Callable[..., np.ndarray],
+        arguments: tuple[Any, ...],
+    ) -> np.ndarray:
+        """q̈ [rad/s²] under the joint torques [N·m] ``torques(jacobian, qd, point, *arguments)``.
+
+        The simulator's hot path on a flat object: one kinematic pass gives the tool
+        Jacobian (6×n, base frame) and the tool point [m] (valid during the call only),
+        from which ``torques`` makes the total driving torques (the servo's and the
+        contact force's); friction is added as in `forward_dynamics()`; no argument
+        checks. The result is for the caller to use at once: the next call may reuse it.
+        """
+        data = self.data
+        jacobian = pin.computeFrameJacobian(self.model, data, q, self._fid, _LWA)
+        total = torques(jacobian, qd, self._placement(data).translation, *arguments)
+        if self.friction is not None:
+            total = total + self.friction.torque(qd)
+        result: np.ndarray = pin.aba(self.model, data, q, qd, total)
+        return result
 
     def inverse_dynamics(
         self,

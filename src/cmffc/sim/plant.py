@@ -89,34 +89,30 @@ class Plant:
 
     def advance(self, y: np.ndarray, tau: np.ndarray, h: float, steps: int) -> np.ndarray:
         """The state after ``steps`` Runge–Kutta–Gill steps of ``h`` [s] under held ``tau``."""
-        stage = compiled_kernel("rkg_arm_stage") if self._flat is not None else None
-        if stage is not None:  # a flat object: the same step, with compiled arithmetic
+        flat = self._flat
+        stage = compiled_kernel("rkg_arm_stage") if flat is not None else None
+        if flat is not None and stage is not None:  # a flat object: compiled arithmetic
             last = compiled_kernel("rkg_arm_last")
-            assert last is not None  # the stages' backend gives both
-            qdd = self._flat_acceleration
+            torque = compiled_kernel("flat_contact_torque")
+            assert last is not None  # one backend gives all three
+            assert torque is not None
+            n, dynamics, arguments = self.n, self.robot.forward_dynamics_at_tool, (tau, *flat)
+
+            def qdd(z: np.ndarray) -> np.ndarray:
+                # derivative()'s second half: two Pinocchio calls (the tool Jacobian with
+                # the tool point, then ABA) and the kernel for the contact force's torques
+                # between them, with the tool's velocity taken as J q̇ (no second pass)
+                return dynamics(z[:n], z[n:], torque, arguments)
+
             for _ in range(steps):
-                k1, z = stage(y, y, y, qdd(y, tau), h, 1)
-                k2, z = stage(y, k1, z, qdd(z, tau), h, 2)
-                k3, z = stage(y, k2, z, qdd(z, tau), h, 3)
-                y = last(y, k1, k2, k3, z, qdd(z, tau), h)
+                k1, z = stage(y, y, y, qdd(y), h, 1)
+                k2, z = stage(y, k1, z, qdd(z), h, 2)
+                k3, z = stage(y, k2, z, qdd(z), h, 3)
+                y = last(y, k1, k2, k3, z, qdd(z), h)
             return y
         for _ in range(steps):
             y = rkg_step(lambda z: self.derivative(z, tau), y, h)
         return y
-
-    def _flat_acceleration(self, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """q̈ [rad/s²] at ``y`` on a flat object: `derivative()`'s second half, compiled.
-
-        Two Pinocchio calls (the tool Jacobian with the tool point, then ABA) and one
-        kernel between them for the contact force's torques, with the tool's velocity
-        taken as J q̇ instead of from a second kinematic pass.
-        """
-        n, robot = self.n, self.robot
-        q, qd = y[:n], y[n:]
-        jacobian, position = robot.tool_jacobian_point(q)
-        torque = compiled_kernel("flat_contact_torque")
-        total = torque(jacobian, qd, position, tau, *self._flat)  # type: ignore[misc]
-        return robot.forward_dynamics_unchecked(q, qd, total, None)
 
     def wrench(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The object's wrench on the tool [N; N·m] at joint state (q, q̇)."""
