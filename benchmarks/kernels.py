@@ -1,11 +1,13 @@
 """The compiled kernels against the numpy code, in the same run: prints a table.
 
     python benchmarks/kernels.py [--rounds 3] [--steps 20000] [--toolbox] [--against REV]
+                                 [--against-kernels python|numba]
 
 Each round measures both backends (``CMFFC_KERNELS=python``, the numpy code, and
 ``numba``) in fresh processes, in turns, so that both see the same machine; ``--against``
 measures a git revision too (a temporary worktree, its ``src`` on ``PYTHONPATH``): the
-version before, in the same run. Each process replays the force-mode samples of
+version before, in the same run (on its numpy code, or with ``--against-kernels numba``
+on its kernels). Each process replays the force-mode samples of
 ``cmffc-critical`` and of ``polish-sphere-ur5`` through the controller and its servo (as
 ``benchmarks/run.py`` does) and times whole runs: the 5-s ``cmffc-critical``, the
 equal-work run (servo and integration at the 10-ms sample) and the 10-s sphere job.
@@ -64,6 +66,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--toolbox", action="store_true", help="the equal-work ratio too")
     parser.add_argument("--against", metavar="REV", help="a git revision measured beside")
+    parser.add_argument(
+        "--against-kernels",
+        choices=("python", "numba"),
+        default="python",
+        help="the revision's backend (numba: one that has the kernels)",
+    )
     args = parser.parse_args()
     code = _MEASURE.format(here=str(HERE), steps=args.steps)
     root = HERE.parent
@@ -73,7 +81,8 @@ def main() -> None:
     if other is not None:
         subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(other),
                         args.against], check=True, capture_output=True)  # fmt: skip
-        variants.insert(0, (args.against[:9], other / "src", "python"))
+        label = args.against[:9] + (" nb" if args.against_kernels == "numba" else "")
+        variants.insert(0, (label, other / "src", args.against_kernels))
     seen: dict[str, list[dict[str, object]]] = {label: [] for label, _, _ in variants}
     try:
         for _ in range(args.rounds):
