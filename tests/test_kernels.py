@@ -352,6 +352,28 @@ def test_great_circle_and_carried_match_the_numpy_code(how, rng, backend_restore
         assert_close(turned, turn @ base, 1e-12, "orientation")
 
 
+@pytest.mark.parametrize("how", _implementations())
+def test_along_sphere_is_the_great_circle_then_carried(how, rng, backend_restored) -> None:
+    fused = _kernel("along_sphere", how)
+    circle, carried = kernels.python_source("great_circle"), kernels.python_source("carried")
+    for k in range(40):
+        center, start, shift = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        shift *= 0.0 if k == 0 else rng.uniform(0.0, 0.5) / np.linalg.norm(shift)  # 0: no move
+        task0, base = pin.exp3(rng.normal(size=3)), pin.exp3(rng.normal(size=3))
+        normal, velocity, acceleration = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        distance = math.sqrt(float(shift @ shift))
+        if distance > 0.0:
+            point, turn = circle(start, center, shift / distance, distance)
+        else:
+            point, turn = start.copy(), np.eye(3)
+        want = (point, *carried(turn, task0, normal, 7.0, velocity, acceleration, base))
+        got = fused(start, center, shift, task0, normal, 7.0, velocity, acceleration, base)
+        names = ("point", "task", "force", "vel", "acc", "rot")
+        for name, a, b in zip(names, got, want, strict=True):
+            assert_close(a, b, 1e-12, f"{how}: along_sphere {name}")
+    # through the supervisor: the sphere job's whole run, either backend (above)
+
+
 def _planes_through(point: np.ndarray, rng: np.random.Generator) -> list[object]:
     """Flat objects through ``point`` (so a pose near it touches): plain, rubbing, layered."""
     from cmffc.world.surfaces import Plane

@@ -52,7 +52,7 @@ from cmffc.control.types import Mode
 from cmffc.exceptions import ConfigError
 from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.spatial import CartesianReference, axis_rotation, cross3, minimal_rotation
-from cmffc.world.surfaces import Surface
+from cmffc.world.surfaces import Sphere, Surface
 
 __all__ = ["JobSupervisor", "Phase", "Supervisor"]
 
@@ -468,8 +468,20 @@ class Supervisor:
                 ),
             )
         shift, velocity, acceleration = self.path(t - self.path_start)
-        distance = math.sqrt(float(shift @ shift))  # as np.linalg.norm computes it, cheaper
         d = rest.desired
+        sphere = self.plane if type(self.plane) is Sphere else None  # not a subclass's along
+        fused = compiled_kernel("along_sphere") if sphere is not None else None
+        if sphere is not None and fused is not None:  # Sphere.along and the carrying below
+            base = self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation
+            position, task, force, vel, acc, rotation = fused(
+                d.position, sphere.center, shift, _EYE3 if self._task0 is None else self._task0,
+                sphere.normal, self.desired_force, velocity, acceleration, base,
+            )  # fmt: skip
+            if self._task0 is not None:
+                self.task_rotation = task
+            self.desired_wrench[:3] = force
+            return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
+        distance = math.sqrt(float(shift @ shift))  # as np.linalg.norm computes it, cheaper
         if distance > 0.0:  # the displacement, mapped onto the surface from the rest point
             position, turn = self.plane.along(d.position, shift / distance, distance)
         else:

@@ -15,7 +15,8 @@ here do the same arithmetic in one compiled call each, with numba:
   a simulation runs at every servo step;
 * ``great_circle``, ``carried``: a polishing path's sample on a sphere, carried along
   the great circle with the task frame, the desired force and the path's motion
-  (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`);
+  (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`), and
+  ``along_sphere``: both in one call, from the path's displacement;
 * ``rkg_stage``, ``rkg_last``: the vector arithmetic of a Runge-Kutta-Gill step between
   its four evaluations of the dynamics (`cmffc.sim.plant.rkg_step`), which stay in
   Pinocchio; ``rkg_arm_stage``, ``rkg_arm_last``: the same for an arm's state from its
@@ -440,6 +441,37 @@ def _carried(
     return task, wanted, vel, acc, turned
 
 
+def _along_sphere(
+    start: np.ndarray,
+    center: np.ndarray,
+    shift: np.ndarray,
+    task0: np.ndarray,
+    normal: np.ndarray,
+    force: float,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+    rotation: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A path's displacement ``shift`` [m] from ``start`` mapped onto a sphere, and carried.
+
+    `_great_circle` at the displacement's length towards its direction (no move for a
+    zero one), then `_carried` by its rotation: the point [m] first, then `_carried`'s
+    five results. `cmffc.control.supervisor.Supervisor` on a `Sphere`, in one call.
+    """
+    distance = math.sqrt(shift[0] * shift[0] + shift[1] * shift[1] + shift[2] * shift[2])
+    if distance > 0.0:
+        tangent = np.empty(3)
+        for i in range(3):
+            tangent[i] = shift[i] / distance
+        point, turn = _great_circle(start, center, tangent, distance)
+    else:
+        point, turn = start.copy(), np.eye(3)
+    task, wanted, vel, acc, turned = _carried(
+        turn, task0, normal, force, velocity, acceleration, rotation
+    )
+    return point, task, wanted, vel, acc, turned
+
+
 #: Gill's coefficients of the Runge-Kutta-Gill step, as `cmffc.sim.plant.rkg_step` forms them
 _R2 = math.sqrt(0.5)
 _GILL_A, _GILL_B, _GILL_C = _R2 - 0.5, 1.0 - _R2, 1.0 + _R2
@@ -599,6 +631,7 @@ _SOURCES = {
     "servo_torque": _servo_torque,
     "great_circle": _great_circle,
     "carried": _carried,
+    "along_sphere": _along_sphere,
     "rkg_stage": _rkg_stage,
     "rkg_last": _rkg_last,
     "rkg_arm_stage": _rkg_arm_stage,
@@ -662,7 +695,8 @@ def _kernels() -> dict[str, Any]:
         jit = numba.njit(cache=True, error_model="numpy", nogil=True)
         # the kernels call these helpers: compiled, they take their place for good (numba
         # reads a kernel's globals whenever it compiles it for new argument types)
-        helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal")
+        helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal",
+                   "_great_circle", "_carried")  # fmt: skip
         globals().update({name: jit(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
         for name, kernel in _compiled.items():  # compile (or load from the cache) now
@@ -710,6 +744,9 @@ def _warm(name: str, kernel: Any) -> None:
         kernel(three + 1.0, three, np.array([1.0, 0.0, 0.0]), 0.01)
     elif name == "carried":
         kernel(eye, eye, three, 1.0, three, three, eye)
+    elif name == "along_sphere":
+        for rotation in (eye, frozen_eye):  # a task frame's, or the identity (read-only)
+            kernel(three + 1.0, three, three, rotation, three, 1.0, three, three, eye)
     elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
     elif name == "rkg_last":
