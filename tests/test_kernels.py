@@ -177,6 +177,13 @@ def test_singular_jacobian_refused_by_either_path(backend, backend_restored) -> 
     state = RobotState(zero, zero, np.eye(4), jacobian, zero, np.eye(6), zero, zero, 1e-4)
     with pytest.raises(SingularityError, match="singularity measure"):
         _ = state.cartesian_inertia_diagonal
+    # and where the servo asks first (the inverse made in the servo's call on numba)
+    servo = ResolvedAcceleration(puma560(), kp=900.0, kv=60.0)
+    ref = CartesianReference(np.zeros(3), np.eye(3), zero, zero)
+    state = RobotState(zero, zero, np.eye(4), jacobian, zero, np.eye(6), zero, zero, 1e-4)
+    with pytest.raises(SingularityError, match="singularity measure"):
+        servo.torque(ref, state)
+    assert state.known_jacobian_inverse is None  # not kept
 
 
 @needs_numba
@@ -221,7 +228,8 @@ def test_a_zero_damping_gives_a_non_finite_offset_not_an_exception(backend_resto
 def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> None:
     robot = puma560()
     servo = ResolvedAcceleration(robot, kp=[900.0, 800, 700, 600, 500, 400], kv=60.0)
-    kernel = _kernel("servo_torque", how)
+    kernel, inverting = _kernel("servo_torque", how), _kernel("servo_torque_inverting", how)
+    twin = puma560()  # a second arm: states of its own (a robot keeps its last state)
     checked = 0
     for q in random_poses(robot, rng, 60):
         qd = rng.normal(size=6)
@@ -241,13 +249,31 @@ def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> Non
         fresh = RobotState(*parts, s.gravity)
         got = kernel(
             ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
-            fresh.velocity, fresh.jacobian_dot_qdot, fresh.inertia, fresh.jacobian_inverse,
-            fresh.coriolis, fresh.gravity, servo.kp, servo.kv,
+            fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.inertia,
+            fresh.jacobian_inverse, fresh.nonlinear, servo.kp, servo.kv,
         )  # fmt: skip
         assert_close(got, want, 1e-12, f"{how}: servo torque")
-        if how == "numba":  # and through the servo itself
+        got, j_inv, measure = inverting(
+            ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
+            fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.inertia,
+            fresh.nonlinear, servo.kp, servo.kv,
+        )  # fmt: skip
+        assert_close(got, want, 1e-12, f"{how}: servo torque with its inverse")
+        assert_close(j_inv, fresh.jacobian_inverse, 1e-12, f"{how}: its inverse")
+        assert math.isclose(measure, singularity_measure(s.jacobian), rel_tol=1e-9)
+        if how == "numba":  # and through the servo itself, with J^-1 known or not
             kernels.use("numba")
-            assert_close(servo.torque(ref, RobotState(*parts, s.gravity)), want, 1e-12)
+            for known in (False, True):
+                pose = q + 1e-9 * known  # a new pose: a new state, of a Pinocchio pass
+                kernels.use("python")
+                want = servo.torque(ref, twin.state(pose, qd))
+                kernels.use("numba")
+                state = robot.state(pose, qd)
+                assert state.known_jacobian_inverse is None
+                if known:
+                    assert state.jacobian_inverse is not None
+                assert_close(servo.torque(ref, state), want, 1e-12, f"servo, J^-1 {known}")
+                assert state.known_jacobian_inverse is not None  # kept for later callers
     assert checked >= 20
 
 

@@ -294,7 +294,8 @@ class CartesianCmffc(_CmffcBase):
             # the kernel made new arrays: they become sample k-1 as they are (a rebase
             # without its copies and checks)
             d.position, d.rotation, d.velocity = position, rotation, velocity
-            self._previous_offset = self._offset[:3].copy()
+            # (a view: the kernel's offset is a new array, and only the newest is written)
+            self._previous_offset = self._offset[:3]
             self._offset, self._desired = offset, desired
             return self._command(
                 phase,

@@ -77,6 +77,7 @@ class ObjectEstimator:
         self._p = np.diag(_PRIOR_VARIANCE)
         self._history: list[float] = []
         self._verdict: bool | None = None  # `converged`, until the history changes
+        self._clipped: tuple[float, float] | None = None  # the estimates, until theta changes
         self._last: float | None = None
         self._origin: float | None = None
         self._updates = 0
@@ -92,7 +93,7 @@ class ObjectEstimator:
         """
         self._origin, self._last = None, None
         self._history, self._verdict = [], None
-        self._theta[0] = 0.0
+        self._theta[0] = 0.0  # (Km and Bm, theta[1:], are kept: so are their estimates)
         self._p[0, :] = 0.0
         self._p[:, 0] = 0.0
         self._p[0, 0] = _PRIOR_VARIANCE[0]
@@ -110,17 +111,25 @@ class ObjectEstimator:
     @property
     def stiffness(self) -> float:
         """The stiffness estimate Km [N/m], within the bounds (NaN before the first update)."""
-        if not self._updates:
-            return math.nan
-        low, high = self.settings.stiffness_bounds
-        return min(max(float(self._theta[1]) / _S0, low), high)
+        return self._estimates()[0]
 
     @property
     def damping(self) -> float:
         """The viscosity estimate Bm [N·s/m], within the bounds (NaN before the first update)."""
-        if not self._updates:
-            return math.nan
-        return min(max(float(self._theta[2]) / _V0, 0.0), self.settings.damping_bound)
+        return self._estimates()[1]
+
+    def _estimates(self) -> tuple[float, float]:
+        """(Km, Bm) clipped to their bounds, kept until the fit moves (asked every sample)."""
+        if self._clipped is None:
+            if not self._updates:
+                self._clipped = (math.nan, math.nan)
+            else:
+                low, high = self.settings.stiffness_bounds
+                self._clipped = (
+                    min(max(float(self._theta[1]) / _S0, low), high),
+                    min(max(float(self._theta[2]) / _V0, 0.0), self.settings.damping_bound),
+                )
+        return self._clipped
 
     @property
     def converged(self) -> bool:
@@ -175,5 +184,5 @@ class ObjectEstimator:
             self._changes += 1
         self._theta = theta
         self._history.append(float(theta[1]) / _S0)  # unclipped: see converged
-        self._verdict = None
         self._updates += 1
+        self._verdict, self._clipped = None, None  # both follow the fit

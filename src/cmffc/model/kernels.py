@@ -12,7 +12,7 @@ here do the same arithmetic in one compiled call each, with numba:
 * ``inertia_diagonal``: the diagonal of $M_x = J^{-T} M J^{-1}$ from $J^{-1}$ and M
   (``inverse_and_diagonal``: both in one call, as the critical damping asks for them);
 * ``servo_torque``: the resolved-acceleration servo of Eq. (8) for a 6-joint arm, which
-  a simulation runs at every servo step;
+  a simulation runs at every servo step (``servo_torque_inverting``: with its $J^{-1}$);
 * ``great_circle``, ``carried``: a polishing path's sample on a sphere, carried along
   the great circle with the task frame, the desired force and the path's motion
   (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`), and
@@ -312,19 +312,20 @@ def _servo_torque(
     ref_velocity: np.ndarray,
     ref_acceleration: np.ndarray,
     pose: np.ndarray,
-    velocity: np.ndarray,
+    jacobian: np.ndarray,
+    qd: np.ndarray,
     jacobian_dot_qdot: np.ndarray,
     inertia: np.ndarray,
     j_inv: np.ndarray,
-    coriolis: np.ndarray,
-    gravity: np.ndarray,
+    nonlinear: np.ndarray,
     kp: np.ndarray,
     kv: np.ndarray,
 ) -> np.ndarray:
     r"""The resolved-acceleration servo of Eq. (8) for a 6-joint arm [N·m], (6,).
 
     $\tau = M J^{-1}\{\ddot x_c + K_v(\dot x_c - \dot x) + K_p e - \dot J\dot q\} + H + G$
-    with $e$ = (position error [m]; $\log(R_c R^T)$ [rad]), all in the base frame.
+    with $e$ = (position error [m]; $\log(R_c R^T)$ [rad]) and $\dot x = J\dot q$, all in
+    the base frame.
 
     Args:
         ref_position: the command's tool point [m], (3,).
@@ -332,12 +333,12 @@ def _servo_torque(
         ref_velocity: its twist [m/s; rad/s], (6,).
         ref_acceleration: its acceleration [m/s²; rad/s²], (6,).
         pose: the measured tool pose, 4×4 [m].
-        velocity: the measured tool twist [m/s; rad/s], (6,).
+        jacobian: the tool Jacobian J, 6×6, base frame.
+        qd: the measured joint velocities [rad/s], (6,).
         jacobian_dot_qdot: $\dot J\dot q$ [m/s²; rad/s²], (6,).
         inertia: M(q), 6×6 [kg·m²].
         j_inv: $J^{-1}$, 6×6.
-        coriolis: H(q, q̇) [N·m], (6,).
-        gravity: G(q) [N·m], (6,).
+        nonlinear: H(q, q̇) + G(q) [N·m], (6,).
         kp: position gains per axis [1/s²], (6,).
         kv: velocity gains per axis [1/s], (6,).
     """
@@ -348,8 +349,11 @@ def _servo_torque(
     _log3(turn, err, 3)
     acc = np.empty(6)
     for i in range(6):
+        velocity = 0.0
+        for j in range(6):
+            velocity += jacobian[i, j] * qd[j]
         acc[i] = (
-            ref_acceleration[i] + kv[i] * (ref_velocity[i] - velocity[i]) + kp[i] * err[i]
+            ref_acceleration[i] + kv[i] * (ref_velocity[i] - velocity) + kp[i] * err[i]
         ) - jacobian_dot_qdot[i]
     joint = np.empty(6)
     for i in range(6):
@@ -362,8 +366,34 @@ def _servo_torque(
         total = 0.0
         for j in range(6):
             total += inertia[i, j] * joint[j]
-        tau[i] = total + coriolis[i] + gravity[i]
+        tau[i] = total + nonlinear[i]
     return tau
+
+
+def _servo_torque_inverting(
+    ref_position: np.ndarray,
+    ref_rotation: np.ndarray,
+    ref_velocity: np.ndarray,
+    ref_acceleration: np.ndarray,
+    pose: np.ndarray,
+    jacobian: np.ndarray,
+    qd: np.ndarray,
+    jacobian_dot_qdot: np.ndarray,
+    inertia: np.ndarray,
+    nonlinear: np.ndarray,
+    kp: np.ndarray,
+    kv: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """`_servo_torque` with its $J^{-1}$ made here: (τ, J⁻¹, the singularity measure).
+
+    The caller refuses the torque if the measure (`_jacobian_inverse`'s) is too small.
+    """
+    j_inv, measure = _jacobian_inverse(jacobian)
+    tau = _servo_torque(
+        ref_position, ref_rotation, ref_velocity, ref_acceleration, pose, jacobian, qd,
+        jacobian_dot_qdot, inertia, j_inv, nonlinear, kp, kv,
+    )  # fmt: skip
+    return tau, j_inv, measure
 
 
 def _great_circle(
@@ -629,6 +659,7 @@ _SOURCES = {
     "inertia_diagonal": _inertia_diagonal,
     "inverse_and_diagonal": _inverse_and_diagonal,
     "servo_torque": _servo_torque,
+    "servo_torque_inverting": _servo_torque_inverting,
     "great_circle": _great_circle,
     "carried": _carried,
     "along_sphere": _along_sphere,
@@ -696,7 +727,7 @@ def _kernels() -> dict[str, Any]:
         # the kernels call these helpers: compiled, they take their place for good (numba
         # reads a kernel's globals whenever it compiles it for new argument types)
         helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal",
-                   "_great_circle", "_carried")  # fmt: skip
+                   "_great_circle", "_carried", "_servo_torque")  # fmt: skip
         globals().update({name: jit(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
         for name, kernel in _compiled.items():  # compile (or load from the cache) now
@@ -736,10 +767,14 @@ def _warm(name: str, kernel: Any) -> None:
         kernel(square, square)
         kernel(square, frozen_square)  # J^-1 made here, a state's inertia
     elif name == "servo_torque":
-        kernel(three, eye, six, six, pose, six, six, square, square, six, six, six, six)
+        kernel(three, eye, six, six, pose, square, six, six, square, square, six, six, six)
         # the reference is the controller's; the rest a state's, but for its J^-1
-        kernel(three, eye, six, six, _frozen(pose), frozen_six, frozen_six, frozen_square,
-               square, frozen_six, frozen_six, six, six)  # fmt: skip
+        kernel(three, eye, six, six, _frozen(pose), frozen_square, frozen_six, frozen_six,
+               frozen_square, square, frozen_six, six, six)  # fmt: skip
+    elif name == "servo_torque_inverting":
+        kernel(three, eye, six, six, pose, square, six, six, square, six, six, six)
+        kernel(three, eye, six, six, _frozen(pose), frozen_square, frozen_six, frozen_six,
+               frozen_square, frozen_six, six, six)  # fmt: skip
     elif name == "great_circle":
         kernel(three + 1.0, three, np.array([1.0, 0.0, 0.0]), 0.01)
     elif name == "carried":

@@ -451,7 +451,6 @@ class Robot:
         pin.computeAllTerms(model, data, q, qd)
         pose = pin.updateFramePlacement(model, data, self._fid).homogeneous
         jdqd = pin.getFrameClassicalAcceleration(model, data, self._fid, _LWA).vector
-        gravity = data.g.copy()
         arrays = (
             q.copy(),
             qd.copy(),
@@ -459,16 +458,14 @@ class Robot:
             pin.getFrameJacobian(model, data, self._fid, _LWA),
             jdqd,
             data.M.copy(),
-            data.nle - gravity,
-            gravity,
+            data.nle.copy(),  # H + G: the state derives H, and the tool twist J q̇, if asked
+            data.g.copy(),
         )
         # one object is shared by every caller of the sample: read-only (setflags costs
-        # half of the flags attribute's 0.2 us, nine times a sample)
+        # half of the flags attribute's 0.2 us, eight times a sample)
         for array in arrays:
             array.setflags(write=False)
-        velocity = pin.getFrameVelocity(model, data, self._fid, _LWA).vector
-        velocity.setflags(write=False)
-        state = RobotState(*arrays, self.singular_value_threshold, velocity)
+        state = RobotState.from_pass(*arrays, self.singular_value_threshold)
         self._state_key, self._state = key, state
         return state
 

@@ -117,7 +117,8 @@ class RobotState:
     r"""Every quantity a controller sample needs at one (q, q̇), computed in one pass.
 
     Treat it as read-only: `Robot.state()` hands the same object to every caller in a
-    sample. The Jacobian inverse and the Cartesian inertia are computed on first use.
+    sample. The tool twist, the Coriolis torques, the Jacobian inverse and the Cartesian
+    inertia are computed from the rest on first use.
 
     Attributes:
         q: joint angles [rad], (n,).
@@ -130,12 +131,15 @@ class RobotState:
         gravity: gravity torques G(q) [N·m], (n,).
         singular_value_threshold: threshold on `singularity_measure()`.
         velocity: tool twist $J\dot q$ (linear [m/s]; angular [rad/s]), (6,).
+        nonlinear: H + G [N·m], (n,): what a computed-torque servo adds.
     """
 
     __slots__ = (
+        "_coriolis",
         "_jacobian_inverse",
         "_mx",
-        "coriolis",
+        "_nonlinear",
+        "_velocity",
         "gravity",
         "inertia",
         "jacobian",
@@ -144,7 +148,6 @@ class RobotState:
         "q",
         "qd",
         "singular_value_threshold",
-        "velocity",
     )
 
     def __init__(
@@ -161,12 +164,82 @@ class RobotState:
         velocity: np.ndarray | None = None,
     ) -> None:
         self.q, self.qd, self.pose, self.jacobian = q, qd, pose, jacobian
-        self.velocity = jacobian @ qd if velocity is None else velocity
+        self._velocity = velocity
         self.jacobian_dot_qdot, self.inertia = jacobian_dot_qdot, inertia
-        self.coriolis, self.gravity = coriolis, gravity
+        self._coriolis: np.ndarray | None = coriolis
+        self._nonlinear: np.ndarray | None = None
+        self.gravity = gravity
         self.singular_value_threshold = singular_value_threshold
         self._jacobian_inverse: np.ndarray | None = None
         self._mx: np.ndarray | None = None
+
+    @classmethod
+    def from_pass(
+        cls,
+        q: np.ndarray,
+        qd: np.ndarray,
+        pose: np.ndarray,
+        jacobian: np.ndarray,
+        jacobian_dot_qdot: np.ndarray,
+        inertia: np.ndarray,
+        nonlinear: np.ndarray,
+        gravity: np.ndarray,
+        singular_value_threshold: float,
+    ) -> RobotState:
+        """A state from a dynamics pass's nonlinear effects H + G [N·m] (`Robot.state`).
+
+        H is taken as (H + G) − G when it is first asked for: a servo needs H + G only.
+        """
+        state = cls.__new__(cls)
+        state.q, state.qd, state.pose, state.jacobian = q, qd, pose, jacobian
+        state.jacobian_dot_qdot, state.inertia, state.gravity = jacobian_dot_qdot, inertia, gravity
+        state._coriolis, state._nonlinear, state._velocity = None, nonlinear, None
+        state.singular_value_threshold = singular_value_threshold
+        state._jacobian_inverse, state._mx = None, None
+        return state
+
+    @property
+    def velocity(self) -> np.ndarray:
+        r"""The tool twist $J\dot q$ [m/s; rad/s], (6,) (computed on first use)."""
+        if self._velocity is None:
+            velocity = self.jacobian @ self.qd
+            velocity.setflags(write=False)
+            self._velocity = velocity
+        return self._velocity
+
+    @property
+    def coriolis(self) -> np.ndarray:
+        """H(q, q̇) [N·m], (n,), gravity excluded (computed on first use)."""
+        if self._coriolis is None:
+            assert self._nonlinear is not None  # one of the two is always given
+            coriolis = self._nonlinear - self.gravity
+            coriolis.setflags(write=False)
+            self._coriolis = coriolis
+        return self._coriolis
+
+    @property
+    def nonlinear(self) -> np.ndarray:
+        """H + G [N·m], (n,) (computed on first use where H was given)."""
+        if self._nonlinear is None:
+            assert self._coriolis is not None
+            nonlinear = self._coriolis + self.gravity
+            nonlinear.setflags(write=False)
+            self._nonlinear = nonlinear
+        return self._nonlinear
+
+    @property
+    def known_jacobian_inverse(self) -> np.ndarray | None:
+        """$J^{-1}$ if it has been computed for this state, else None (nothing computed)."""
+        return self._jacobian_inverse
+
+    def adopt_jacobian_inverse(self, j_inv: np.ndarray, measure: float) -> None:
+        """Keep $J^{-1}$ computed elsewhere (a fused kernel) with its singularity measure.
+
+        Raises:
+            SingularityError: ``measure`` is below the threshold (0.0: J is singular).
+        """
+        _check_measure(measure, self.q, self.singular_value_threshold)
+        self._jacobian_inverse = j_inv
 
     @property
     def jacobian_inverse(self) -> np.ndarray:
