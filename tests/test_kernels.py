@@ -53,6 +53,21 @@ def _kernel(name: str, how: object):
     return compiled
 
 
+def _returning(kernel, *shapes):
+    """``kernel`` as a function that returns its outputs (it fills arrays its caller makes)."""
+
+    def call(*args):
+        outputs = [np.empty(shape) for shape in shapes]
+        kernel(*args, *outputs)
+        return tuple(outputs)
+
+    return call
+
+
+_COMMAND = (6, 3, (3, 3), 6, 6)  # cartesian_command's outputs
+_CARRIED = ((3, 3), 3, 6, 6, (3, 3))  # carried's
+
+
 def _reference_command(offset, wrench, fd, s, kf, b, kd, dt, r, dp, dr, lp, lr, lv):
     """CartesianCmffc.step's numpy path (Eq. 6 in the task frame, Eqs. 9-10)."""
     if r is None:
@@ -95,7 +110,7 @@ def _draw(rng: np.random.Generator, rotated: bool):
 @pytest.mark.parametrize("how", _implementations())
 @pytest.mark.parametrize("rotated", [False, True])
 def test_cartesian_command_matches_the_numpy_step(how, rotated, rng, backend_restored) -> None:
-    kernel = _kernel("cartesian_command", how)
+    kernel = _returning(_kernel("cartesian_command", how), *_COMMAND)
     for _ in range(40 if how == "source" else 400):
         args = _draw(rng, rotated)
         r = args[8]
@@ -214,7 +229,7 @@ def test_runs_give_the_same_traces_with_either_backend(case, changes, rel, backe
 @needs_numba
 def test_a_zero_damping_gives_a_non_finite_offset_not_an_exception(backend_restored) -> None:
     # as the numpy code does: the guard then reports the command as not finite
-    kernel = _kernel("cartesian_command", "numba")
+    kernel = _returning(_kernel("cartesian_command", "numba"), *_COMMAND)
     args = list(_draw(np.random.default_rng(3), False))
     args[5] = np.zeros(6)
     got = kernel(*args[:8], np.eye(3), False, *args[9:])
@@ -228,7 +243,8 @@ def test_a_zero_damping_gives_a_non_finite_offset_not_an_exception(backend_resto
 def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> None:
     robot = puma560()
     servo = ResolvedAcceleration(robot, kp=[900.0, 800, 700, 600, 500, 400], kv=60.0)
-    kernel, inverting = _kernel("servo_torque", how), _kernel("servo_torque_inverting", how)
+    kernel = _returning(_kernel("servo_torque", how), 6)
+    inverting = _kernel("servo_torque_inverting", how)
     twin = puma560()  # a second arm: states of its own (a robot keeps its last state)
     checked = 0
     for q in random_poses(robot, rng, 60):
@@ -251,12 +267,13 @@ def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> Non
             ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
             fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.inertia,
             fresh.jacobian_inverse, fresh.nonlinear, servo.kp, servo.kv,
-        )  # fmt: skip
+        )[0]  # fmt: skip
         assert_close(got, want, 1e-12, f"{how}: servo torque")
-        got, j_inv, measure = inverting(
+        got, j_inv = np.empty(6), np.empty((6, 6))
+        measure = inverting(
             ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
             fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.inertia,
-            fresh.nonlinear, servo.kp, servo.kv,
+            fresh.nonlinear, servo.kp, servo.kv, got, j_inv,
         )  # fmt: skip
         assert_close(got, want, 1e-12, f"{how}: servo torque with its inverse")
         assert_close(j_inv, fresh.jacobian_inverse, 1e-12, f"{how}: its inverse")
@@ -352,7 +369,7 @@ def test_no_kernel_meets_an_argument_type_it_was_not_warmed_for() -> None:
 def test_great_circle_and_carried_match_the_numpy_code(how, rng, backend_restored) -> None:
     from cmffc.model.spatial import axis_rotation, cross3
 
-    circle, carried = _kernel("great_circle", how), _kernel("carried", how)
+    circle, carried = _kernel("great_circle", how), _returning(_kernel("carried", how), *_CARRIED)
     for _ in range(50):
         center, start = rng.normal(size=3), rng.normal(size=3)
         tangent, distance = rng.normal(size=3), float(rng.uniform(0.0, 0.5))
@@ -380,8 +397,9 @@ def test_great_circle_and_carried_match_the_numpy_code(how, rng, backend_restore
 
 @pytest.mark.parametrize("how", _implementations())
 def test_along_sphere_is_the_great_circle_then_carried(how, rng, backend_restored) -> None:
-    fused = _kernel("along_sphere", how)
-    circle, carried = kernels.python_source("great_circle"), kernels.python_source("carried")
+    fused = _returning(_kernel("along_sphere", how), 3, *_CARRIED)
+    circle = kernels.python_source("great_circle")
+    carried = _returning(kernels.python_source("carried"), *_CARRIED)
     for k in range(40):
         center, start, shift = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
         shift *= 0.0 if k == 0 else rng.uniform(0.0, 0.5) / np.linalg.norm(shift)  # 0: no move

@@ -285,13 +285,16 @@ class CartesianCmffc(_CmffcBase):
         desired = phase.desired
         kernel = compiled_kernel("cartesian_command")
         if kernel is not None:  # the same arithmetic as below, in one compiled call
-            d = self._differences
-            offset, position, rotation, velocity, acceleration = kernel(
+            d, empty = self._differences, np.empty
+            offset, position, rotation = empty(6), empty(3), empty((3, 3))
+            velocity, acceleration = empty(6), empty(6)
+            kernel(
                 self._offset, wrench, sup.desired_wrench, phase.selection, self.force_gain,
                 damping, stiffness, self.dt, _EYE3 if r is None else r, r is not None,
                 desired.position, desired.rotation, d.position, d.rotation, d.velocity,
+                offset, position, rotation, velocity, acceleration,
             )  # fmt: skip
-            # the kernel made new arrays: they become sample k-1 as they are (a rebase
+            # the kernel filled new arrays: they become sample k-1 as they are (a rebase
             # without its copies and checks)
             d.position, d.rotation, d.velocity = position, rotation, velocity
             # (a view: the kernel's offset is a new array, and only the newest is written)

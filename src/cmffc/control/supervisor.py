@@ -473,9 +473,13 @@ class Supervisor:
         fused = compiled_kernel("along_sphere") if sphere is not None else None
         if sphere is not None and fused is not None:  # Sphere.along and the carrying below
             base = self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation
-            position, task, force, vel, acc, rotation = fused(
+            empty = np.empty
+            position, task, force = empty(3), empty((3, 3)), empty(3)
+            vel, acc, rotation = empty(6), empty(6), empty((3, 3))
+            fused(
                 d.position, sphere.center, shift, _EYE3 if self._task0 is None else self._task0,
                 sphere.normal, self.desired_force, velocity, acceleration, base,
+                position, task, force, vel, acc, rotation,
             )  # fmt: skip
             if self._task0 is not None:
                 self.task_rotation = task
@@ -490,9 +494,12 @@ class Supervisor:
         kernel = compiled_kernel("carried")
         if kernel is not None:  # the same arithmetic as below, in one compiled call
             task0 = _EYE3 if self._task0 is None else self._task0
-            task, force, vel, acc, rotation = kernel(
-                turn, task0, self.plane.normal, self.desired_force, velocity, acceleration, base
-            )
+            empty = np.empty
+            task, force, vel, acc, rotation = (
+                empty((3, 3)), empty(3), empty(6), empty(6), empty((3, 3))
+            )  # fmt: skip
+            kernel(turn, task0, self.plane.normal, self.desired_force, velocity, acceleration,
+                   base, task, force, vel, acc, rotation)  # fmt: skip
             if self._task0 is not None:
                 self.task_rotation = task
             self.desired_wrench[:3] = force

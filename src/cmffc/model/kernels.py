@@ -119,13 +119,11 @@ def _log3(r: np.ndarray, out: np.ndarray, at: int) -> None:
     out[at], out[at + 1], out[at + 2] = t * a0, t * a1, t * a2
 
 
-def _mul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The 3×3 product a b (of the upper-left 3×3 blocks)."""
-    out = np.empty((3, 3))
+def _mul3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """The 3×3 product a b (of the upper-left 3×3 blocks), into ``out`` (3×3)."""
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
-    return out
 
 
 def _mul3t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -153,7 +151,12 @@ def _cartesian_command(
     last_position: np.ndarray,
     last_rotation: np.ndarray,
     last_velocity: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    new_offset: np.ndarray,
+    position: np.ndarray,
+    command_rotation: np.ndarray,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+) -> None:
     r"""One Cartesian CMFFC sample from the model input to the command's differences.
 
     Args:
@@ -174,11 +177,14 @@ def _cartesian_command(
         last_position: the command of sample k-1 [m], (3,).
         last_rotation: its orientation, 3×3.
         last_velocity: its velocity [m/s; rad/s], (6,).
+        new_offset: out: X(k), (6,).
+        position: out: the command $x_d + X$ [m], (3,).
+        command_rotation: out: its orientation $e^{X_\omega} R_d$, 3×3.
+        velocity: out: Eq. (9) [m/s; rad/s], (6,).
+        acceleration: out: Eq. (10) [m/s²; rad/s²], (6,).
 
-    Returns:
-        ``(offset, position, rotation, velocity, acceleration)`` of sample k: X(k) (6,),
-        the command $x_d + X$ [m] and $e^{X_\omega} R_d$, and Eqs. (9)-(10) [m/s; rad/s],
-        [m/s²; rad/s²], each a new array.
+    The results of sample k go into the arrays the caller makes (``out``): a result
+    returned by a compiled function costs about four times its allocation.
     """
     w = np.empty(6)
     fd = np.empty(6)
@@ -207,7 +213,6 @@ def _cartesian_command(
         phi = math.exp(-a)
         gamma = dt / b * (-math.expm1(-a) / a if a > 0.0 else 1.0)
         local[i] = phi * x[i] + gamma * u
-    new_offset = np.empty(6)
     if rotated:  # back to the base frame
         for half in range(0, 6, 3):
             for i in range(3):
@@ -218,23 +223,19 @@ def _cartesian_command(
     else:
         for i in range(6):
             new_offset[i] = local[i]
-    position = np.empty(3)
     for i in range(3):
         position[i] = desired_position[i] + new_offset[i]
     turn = np.empty((3, 3))
     _exp3(new_offset[3], new_offset[4], new_offset[5], turn)
-    command_rotation = _mul3(turn, desired_rotation)
+    _mul3(turn, desired_rotation, command_rotation)
     step = _mul3t(command_rotation, last_rotation)  # R(k) R(k-1)^T
-    velocity = np.empty(6)
     for i in range(3):
         velocity[i] = (position[i] - last_position[i]) / dt
     _log3(step, velocity, 3)
     for i in range(3, 6):
         velocity[i] = velocity[i] / dt
-    acceleration = np.empty(6)
     for i in range(6):
         acceleration[i] = (velocity[i] - last_velocity[i]) / dt
-    return new_offset, position, command_rotation, velocity, acceleration
 
 
 def _jacobian_inverse(jacobian: np.ndarray) -> tuple[np.ndarray, float]:
@@ -320,8 +321,9 @@ def _servo_torque(
     nonlinear: np.ndarray,
     kp: np.ndarray,
     kv: np.ndarray,
-) -> np.ndarray:
-    r"""The resolved-acceleration servo of Eq. (8) for a 6-joint arm [N·m], (6,).
+    tau: np.ndarray,
+) -> None:
+    r"""The resolved-acceleration servo of Eq. (8) for a 6-joint arm [N·m], into ``tau``.
 
     $\tau = M J^{-1}\{\ddot x_c + K_v(\dot x_c - \dot x) + K_p e - \dot J\dot q\} + H + G$
     with $e$ = (position error [m]; $\log(R_c R^T)$ [rad]) and $\dot x = J\dot q$, all in
@@ -341,6 +343,7 @@ def _servo_torque(
         nonlinear: H(q, q̇) + G(q) [N·m], (6,).
         kp: position gains per axis [1/s²], (6,).
         kv: velocity gains per axis [1/s], (6,).
+        tau: out: the joint torques [N·m], (6,).
     """
     err = np.empty(6)
     for i in range(3):
@@ -361,13 +364,11 @@ def _servo_torque(
         for j in range(6):
             total += j_inv[i, j] * acc[j]
         joint[i] = total
-    tau = np.empty(6)
     for i in range(6):
         total = 0.0
         for j in range(6):
             total += inertia[i, j] * joint[j]
         tau[i] = total + nonlinear[i]
-    return tau
 
 
 def _servo_torque_inverting(
@@ -383,17 +384,22 @@ def _servo_torque_inverting(
     nonlinear: np.ndarray,
     kp: np.ndarray,
     kv: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """`_servo_torque` with its $J^{-1}$ made here: (τ, J⁻¹, the singularity measure).
+    tau: np.ndarray,
+    j_inv: np.ndarray,
+) -> float:
+    """`_servo_torque` with its $J^{-1}$ made here, into ``j_inv`` (6×6); returns its measure.
 
     The caller refuses the torque if the measure (`_jacobian_inverse`'s) is too small.
     """
-    j_inv, measure = _jacobian_inverse(jacobian)
-    tau = _servo_torque(
+    inv, measure = _jacobian_inverse(jacobian)
+    for i in range(6):
+        for j in range(6):
+            j_inv[i, j] = inv[i, j]
+    _servo_torque(
         ref_position, ref_rotation, ref_velocity, ref_acceleration, pose, jacobian, qd,
-        jacobian_dot_qdot, inertia, j_inv, nonlinear, kp, kv,
+        jacobian_dot_qdot, inertia, j_inv, nonlinear, kp, kv, tau,
     )  # fmt: skip
-    return tau, j_inv, measure
+    return measure
 
 
 def _great_circle(
@@ -446,18 +452,24 @@ def _carried(
     velocity: np.ndarray,
     acceleration: np.ndarray,
     rotation: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """A path's sample carried along the surface by ``turn`` (3×3).
+    task: np.ndarray,
+    wanted: np.ndarray,
+    vel: np.ndarray,
+    acc: np.ndarray,
+    turned: np.ndarray,
+) -> None:
+    """A path's sample carried along the surface by ``turn`` (3×3), into the last five.
 
-    Returns ``turn @ task0`` (the task frame), ``force * (turn @ normal)`` [N] (the desired
-    force), the velocity [m/s] and acceleration [m/s²] turned, as 6-vectors with zero
-    rotation, and ``turn @ rotation`` (the desired orientation).
+    ``task`` = ``turn @ task0`` (the task frame), ``wanted`` = ``force * (turn @ normal)``
+    [N] (the desired force), ``vel`` and ``acc``: the velocity [m/s] and acceleration
+    [m/s²] turned, as 6-vectors with zero rotation, and ``turned`` = ``turn @ rotation``
+    (the desired orientation).
     """
-    task = _mul3(turn, task0)
-    turned = _mul3(turn, rotation)
-    wanted = np.empty(3)
-    vel = np.zeros(6)
-    acc = np.zeros(6)
+    _mul3(turn, task0, task)
+    _mul3(turn, rotation, turned)
+    for i in range(3, 6):
+        vel[i] = 0.0
+        acc[i] = 0.0
     for i in range(3):
         wanted[i] = force * (
             turn[i, 0] * normal[0] + turn[i, 1] * normal[1] + turn[i, 2] * normal[2]
@@ -468,7 +480,6 @@ def _carried(
             + turn[i, 1] * acceleration[1]
             + turn[i, 2] * acceleration[2]
         )
-    return task, wanted, vel, acc, turned
 
 
 def _along_sphere(
@@ -481,25 +492,32 @@ def _along_sphere(
     velocity: np.ndarray,
     acceleration: np.ndarray,
     rotation: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    point: np.ndarray,
+    task: np.ndarray,
+    wanted: np.ndarray,
+    vel: np.ndarray,
+    acc: np.ndarray,
+    turned: np.ndarray,
+) -> None:
     """A path's displacement ``shift`` [m] from ``start`` mapped onto a sphere, and carried.
 
     `_great_circle` at the displacement's length towards its direction (no move for a
-    zero one), then `_carried` by its rotation: the point [m] first, then `_carried`'s
-    five results. `cmffc.control.supervisor.Supervisor` on a `Sphere`, in one call.
+    zero one), then `_carried` by its rotation: the ``point`` [m] (3,), then `_carried`'s
+    five results, into the last six arguments. `cmffc.control.supervisor.Supervisor` on a
+    `Sphere`, in one call.
     """
     distance = math.sqrt(shift[0] * shift[0] + shift[1] * shift[1] + shift[2] * shift[2])
     if distance > 0.0:
         tangent = np.empty(3)
         for i in range(3):
             tangent[i] = shift[i] / distance
-        point, turn = _great_circle(start, center, tangent, distance)
+        moved, turn = _great_circle(start, center, tangent, distance)
     else:
-        point, turn = start.copy(), np.eye(3)
-    task, wanted, vel, acc, turned = _carried(
-        turn, task0, normal, force, velocity, acceleration, rotation
-    )
-    return point, task, wanted, vel, acc, turned
+        moved, turn = start.copy(), np.eye(3)
+    for i in range(3):
+        point[i] = moved[i]
+    _carried(turn, task0, normal, force, velocity, acceleration, rotation, task, wanted, vel,
+             acc, turned)  # fmt: skip
 
 
 #: Gill's coefficients of the Runge-Kutta-Gill step, as `cmffc.sim.plant.rkg_step` forms them
@@ -741,6 +759,11 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     return out
 
 
+def _outputs(*shapes: int | tuple[int, int]) -> list[np.ndarray]:
+    """New arrays of these shapes: a kernel's outputs, as its callers make them."""
+    return [np.empty(shape) for shape in shapes]
+
+
 def _warm(name: str, kernel: Any) -> None:
     """Compile ``kernel`` for the argument types cmffc calls it with (or load them).
 
@@ -756,7 +779,7 @@ def _warm(name: str, kernel: Any) -> None:
     if name == "cartesian_command":
         for rotation in (eye, frozen_eye):  # a task frame's, or the identity (read-only)
             kernel(six, six, six, six, six + 1, six + 1, six, 0.01, rotation, True, three,
-                   eye, three, eye, six)  # fmt: skip
+                   eye, three, eye, six, *_outputs(6, 3, (3, 3), 6, 6))  # fmt: skip
     elif name == "jacobian_inverse":
         kernel(square)
         kernel(frozen_square)  # a state's Jacobian
@@ -767,21 +790,25 @@ def _warm(name: str, kernel: Any) -> None:
         kernel(square, square)
         kernel(square, frozen_square)  # J^-1 made here, a state's inertia
     elif name == "servo_torque":
-        kernel(three, eye, six, six, pose, square, six, six, square, square, six, six, six)
+        kernel(three, eye, six, six, pose, square, six, six, square, square, six, six, six,
+               np.empty(6))  # fmt: skip
         # the reference is the controller's; the rest a state's, but for its J^-1
         kernel(three, eye, six, six, _frozen(pose), frozen_square, frozen_six, frozen_six,
-               frozen_square, square, frozen_six, six, six)  # fmt: skip
+               frozen_square, square, frozen_six, six, six, np.empty(6))  # fmt: skip
     elif name == "servo_torque_inverting":
-        kernel(three, eye, six, six, pose, square, six, six, square, six, six, six)
+        kernel(three, eye, six, six, pose, square, six, six, square, six, six, six,
+               *_outputs(6, (6, 6)))  # fmt: skip
         kernel(three, eye, six, six, _frozen(pose), frozen_square, frozen_six, frozen_six,
-               frozen_square, frozen_six, six, six)  # fmt: skip
+               frozen_square, frozen_six, six, six, *_outputs(6, (6, 6)))  # fmt: skip
     elif name == "great_circle":
         kernel(three + 1.0, three, np.array([1.0, 0.0, 0.0]), 0.01)
     elif name == "carried":
-        kernel(eye, eye, three, 1.0, three, three, eye)
+        for task0 in (eye, frozen_eye):
+            kernel(eye, task0, three, 1.0, three, three, eye, *_outputs((3, 3), 3, 6, 6, (3, 3)))
     elif name == "along_sphere":
         for rotation in (eye, frozen_eye):  # a task frame's, or the identity (read-only)
-            kernel(three + 1.0, three, three, rotation, three, 1.0, three, three, eye)
+            kernel(three + 1.0, three, three, rotation, three, 1.0, three, three, eye,
+                   *_outputs(3, (3, 3), 3, 6, 6, (3, 3)))  # fmt: skip
     elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
     elif name == "rkg_last":

@@ -70,21 +70,23 @@ class ResolvedAcceleration:
         """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
         kernel = compiled_kernel("servo_torque") if state.q.size == 6 else None
         if kernel is not None:  # the same arithmetic as below, in one compiled call
-            j_inv = state.known_jacobian_inverse
+            torque, j_inv = np.empty(6), state.known_jacobian_inverse
             if j_inv is None:  # the inverse too, in the same call; kept in the state
                 inverting = compiled_kernel("servo_torque_inverting")
-                torque, j_inv, measure = inverting(  # type: ignore[misc]
+                j_inv = np.empty((6, 6))
+                measure = inverting(  # type: ignore[misc]
                     ref.position, ref.rotation, ref.velocity, ref.acceleration, state.pose,
                     state.jacobian, state.qd, state.jacobian_dot_qdot, state.inertia,
-                    state.nonlinear, self.kp, self.kv,
+                    state.nonlinear, self.kp, self.kv, torque, j_inv,
                 )  # fmt: skip
                 state.adopt_jacobian_inverse(j_inv, measure)  # refused near a singularity
-                return torque  # type: ignore[no-any-return]
-            return kernel(  # type: ignore[no-any-return]
+                return torque
+            kernel(
                 ref.position, ref.rotation, ref.velocity, ref.acceleration, state.pose,
                 state.jacobian, state.qd, state.jacobian_dot_qdot, state.inertia, j_inv,
-                state.nonlinear, self.kp, self.kv,
+                state.nonlinear, self.kp, self.kv, torque,
             )  # fmt: skip
+            return torque
         err = cartesian_error(ref.position, ref.rotation, state.pose)
         acc = ref.acceleration + self.kv * (ref.velocity - state.velocity) + self.kp * err
         acc -= state.jacobian_dot_qdot
