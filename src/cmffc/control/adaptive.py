@@ -188,6 +188,8 @@ class AdaptiveDamping:
         # each table's last lookup (stiffness, value): the design stiffness it is asked at
         # changes only when the estimate does, and a stroke asks at every sample
         self._looked_up: dict[str, tuple[float, float]] = {}
+        # the last model stiffness: (the gains' Kd, S on the force axis, S·Kd there)
+        self._stiffness: tuple[np.ndarray, float, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget the object."""
@@ -198,7 +200,7 @@ class AdaptiveDamping:
     @property
     def estimates(self) -> tuple[float, float]:
         """The estimator's Km [N/m] and Bm [N·s/m] (NaN before its first update)."""
-        return self.estimator.stiffness, self.estimator.damping
+        return self.estimator.estimates
 
     @property
     def in_contact(self) -> bool:
@@ -240,7 +242,9 @@ class AdaptiveDamping:
         else:
             st.engaged = True
         if sample.sliding:  # the fit stops when the stroke starts: sliding excites no Km
-            force = float(sample.wrench[:3] @ sample.normal)
+            fx, fy, fz = sample.wrench[:3].tolist()
+            nx, ny, nz = sample.normal.tolist()
+            force = fx * nx + fy * ny + fz * nz  # wrench · normal, in plain floats
             st.in_contact = force > self.settings.estimator.force_threshold
         else:
             position, velocity = context.tool_motion()
@@ -254,8 +258,14 @@ class AdaptiveDamping:
         the force converges to Fd wherever the desired position rests, whatever the
         object's and the servo's stiffness.
         """
+        axis = self.settings.axis
+        scale = float(selection[axis])
+        kept = self._stiffness
+        if kept is not None and kept[0] is gains.stiffness and kept[1] == scale:
+            return kept[2]  # as the other policies do: the same array while it holds
         out = gains.stiffness.copy()
-        out[self.settings.axis] *= selection[self.settings.axis]
+        out[axis] *= scale
+        self._stiffness = (gains.stiffness, scale, out)
         return out
 
     # ------------------------------------------------------------------ the rules

@@ -118,6 +118,11 @@ class ObjectEstimator:
         """The viscosity estimate Bm [N·s/m], within the bounds (NaN before the first update)."""
         return self._estimates()[1]
 
+    @property
+    def estimates(self) -> tuple[float, float]:
+        """(`stiffness`, `damping`) [N/m; N·s/m] at once."""
+        return self._estimates()
+
     def _estimates(self) -> tuple[float, float]:
         """(Km, Bm) clipped to their bounds, kept until the fit moves (asked every sample)."""
         if self._clipped is None:

@@ -52,7 +52,7 @@ from cmffc.control.types import (
     Sample,
     Status,
     TargetTaking,
-    wrench_problem,
+    checked_force,
 )
 from cmffc.exceptions import ConfigError
 from cmffc.model.spatial import CartesianReference, CommandDifferences
@@ -245,12 +245,10 @@ class Guard:
     def step(self, sample: Sample) -> Command:
         """A safe command for one sample."""
         wrench = sample.wrench
-        problem = wrench_problem(wrench, self.limits.max_force_reading)
+        problem, force = checked_force(wrench, self.limits.max_force_reading)
         if problem or wrench is None:
             self._report(sample.t, SENSOR_FAULT, problem)
             return self._emit(self._last.position, self._last.rotation, SENSOR_FAULT)
-        fx, fy, fz = wrench[:3].tolist()
-        force = math.sqrt(fx * fx + fy * fy + fz * fz)
         if (
             force > self.limits.force_limit
             and force <= self.limits.impact_limit

@@ -239,7 +239,10 @@ class Supervisor:
 
     def contact_force(self, wrench: np.ndarray) -> float:
         """Measured contact-force magnitude along the contact normal [N]."""
-        return float(wrench[:3] @ self.contact_normal)
+        fx, fy, fz = wrench[:3].tolist()
+        nx, ny, nz = self.contact_normal.tolist()
+        force: float = fx * nx + fy * ny + fz * nz  # plain floats: less than half the cost
+        return force
 
     def update(
         self,
@@ -474,16 +477,15 @@ class Supervisor:
         if sphere is not None and fused is not None:  # Sphere.along and the carrying below
             base = self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation
             empty = np.empty
-            position, task, force = empty(3), empty((3, 3)), empty(3)
-            vel, acc, rotation = empty(6), empty(6), empty((3, 3))
-            fused(
+            position, task, rotation = empty(3), empty((3, 3)), empty((3, 3))
+            vel, acc = empty(6), empty(6)
+            fused(  # the desired force goes straight into the first three of desired_wrench
                 d.position, sphere.center, shift, _EYE3 if self._task0 is None else self._task0,
                 sphere.normal, self.desired_force, velocity, acceleration, base,
-                position, task, force, vel, acc, rotation,
+                position, task, self.desired_wrench, vel, acc, rotation,
             )  # fmt: skip
             if self._task0 is not None:
                 self.task_rotation = task
-            self.desired_wrench[:3] = force
             return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
         distance = math.sqrt(float(shift @ shift))  # as np.linalg.norm computes it, cheaper
         if distance > 0.0:  # the displacement, mapped onto the surface from the rest point

@@ -28,6 +28,7 @@ __all__ = [
     "Sample",
     "Status",
     "TargetTaking",
+    "checked_force",
     "reading",
     "wrench_problem",
 ]
@@ -154,18 +155,27 @@ def wrench_problem(wrench: np.ndarray | None, max_force: float = math.inf) -> st
     force magnitude exceeds ``max_force`` [N] (what the sensor can plausibly read).
     The one check shared by every controller and by the safety guard.
     """
+    return checked_force(wrench, max_force)[0]
+
+
+def checked_force(wrench: np.ndarray | None, max_force: float = math.inf) -> tuple[str, float]:
+    """`wrench_problem()` and the reading's force magnitude |f| [N] (NaN if it has none).
+
+    The safety guard reads both at every sample: one pass over the six values.
+    """
     if wrench is None:
-        return "no force reading"
+        return "no force reading", math.nan
     if wrench.shape != (6,):
-        return f"force reading of shape {wrench.shape}"
+        return f"force reading of shape {wrench.shape}", math.nan
     # plain floats: a NaN or an overflow shows up in the sums, without numpy warnings
     fx, fy, fz, mx, my, mz = wrench.tolist()
     force2 = fx * fx + fy * fy + fz * fz
     if not math.isfinite(force2 + mx * mx + my * my + mz * mz):
-        return "non-finite force reading"
+        return "non-finite force reading", math.nan
+    force = math.sqrt(force2)
     if force2 > max_force * max_force:
-        return f"force reading {math.sqrt(force2):.3g} N above {max_force:g} N"
-    return ""
+        return f"force reading {force:.3g} N above {max_force:g} N", force
+    return "", force
 
 
 def reading(sample: Sample, who: str) -> np.ndarray:
