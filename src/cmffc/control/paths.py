@@ -11,7 +11,7 @@ falls the same way.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import pairwise
 
 import numpy as np
@@ -59,12 +59,15 @@ class LinePath:
     speed: float
     ramp_time: float
     dwell: float = 0.5
+    _along: tuple[float, float, float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         d = np.asarray(self.direction, dtype=float)
         if d.shape != (3,) or not np.all(np.isfinite(d)) or not np.linalg.norm(d) > 1e-9:
             raise ConfigError(f"path direction = {self.direction!r}; give a non-zero 3-vector")
         object.__setattr__(self, "direction", d / np.linalg.norm(d))
+        # the direction as floats, for the three vectors of each sample (not a field)
+        object.__setattr__(self, "_along", tuple(self.direction.tolist()))
         for name in ("length", "speed", "ramp_time"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -113,8 +116,13 @@ class LinePath:
             s, sd, sdd = self.length - v * ramp * a, v * b, -v / ramp * c
         else:
             s, sd, sdd = self.length, 0.0, 0.0
-        d = self.direction
-        return s * d, sd * d, sdd * d
+        x, y, z = self._along  # the products s d, in plain floats: as numpy's, cheaper
+        array = np.array
+        return (
+            array((s * x, s * y, s * z)),
+            array((sd * x, sd * y, sd * z)),
+            array((sdd * x, sdd * y, sdd * z)),
+        )
 
 
 def _stroke(length: float, speed: float, ramp: float, t: float) -> tuple[float, float, float]:
