@@ -448,7 +448,8 @@ def test_flat_contact_torque_matches_the_plants_derivative(how, rng, backend_res
                 qd, tau = rng.normal(size=6), rng.normal(size=6) * 10.0
                 kernels.use("python")
                 want = plant.derivative(np.concatenate((q, qd)), tau)[6:]
-                got = robot.forward_dynamics_at_tool(q, qd, torque, (tau, *plant._flat))
+                total = np.empty(6)
+                got = robot.forward_dynamics_at_tool(q, qd, torque, (tau, *plant._flat), total)
                 assert_close(got, want, 1e-12, f"{how}: q'' on a flat object")
                 touching += plane.force(*robot.tool_point_motion(q, qd)) is not None
     assert 40 <= touching <= 130  # both sides of the contact were met
@@ -470,10 +471,12 @@ def test_arm_rkg_stages_match_the_numpy_step(how, rng, backend_restored) -> None
         def qdd(z):
             return plant.derivative(z, tau)[6:]  # noqa: B023
 
-        k1, z = stage(y, y, y, qdd(y), h, 1)
-        k2, z = stage(y, k1, z, qdd(z), h, 2)
-        k3, z = stage(y, k2, z, qdd(z), h, 3)
-        assert_close(last(y, k1, k2, k3, z, qdd(z), h), want, 1e-12, f"{how}: arm RKG step")
+        k1, k2, k3, za, zb, got = (np.empty(12) for _ in range(6))
+        stage(y, y, y, qdd(y), h, 1, k1, za)
+        stage(y, k1, za, qdd(za), h, 2, k2, zb)
+        stage(y, k2, zb, qdd(zb), h, 3, k3, za)
+        last(y, k1, k2, k3, za, qdd(za), h, got)
+        assert_close(got, want, 1e-12, f"{how}: arm RKG step")
         if how == "numba":  # and through Plant.advance, three steps
             for _ in range(2):
                 want = rkg_step(lambda z: plant.derivative(z, tau), want, h)  # noqa: B023
@@ -491,14 +494,14 @@ def test_the_tool_point_follows_each_pass_in_a_copy_of_the_robot_too() -> None:
     q, qd, tau = np.array([0.1, -0.5, 0.3, 0.2, 0.4, -0.1]), np.full(6, 0.2), np.ones(6)
     seen: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def torques(jacobian, velocity, point):
+    def torques(jacobian, velocity, point, total):
         seen.append((jacobian.copy(), point.copy()))
-        return tau
+        total[:] = tau
 
-    robot.forward_dynamics_at_tool(q, qd, torques, ())
+    robot.forward_dynamics_at_tool(q, qd, torques, (), np.empty(6))
     for twin in (copy.deepcopy(robot), pickle.loads(pickle.dumps(robot)), robot):
         for dq in (0.1, -0.2):
-            got = twin.forward_dynamics_at_tool(q + dq, qd, torques, ())
+            got = twin.forward_dynamics_at_tool(q + dq, qd, torques, (), np.empty(6))
             jacobian, point = seen[-1]
             assert_close(point, twin.pose(q + dq)[:3, 3], 1e-14, "tool point")
             assert_close(jacobian, twin.jacobian(q + dq), 1e-14, "tool Jacobian")

@@ -568,18 +568,24 @@ def _rkg_last(
 
 
 def _rkg_arm_stage(
-    y: np.ndarray, k_last: np.ndarray, z: np.ndarray, acceleration: np.ndarray, h: float, stage: int
-) -> tuple[np.ndarray, np.ndarray]:
+    y: np.ndarray,
+    k_last: np.ndarray,
+    z: np.ndarray,
+    acceleration: np.ndarray,
+    h: float,
+    stage: int,
+    k: np.ndarray,
+    out: np.ndarray,
+) -> None:
     r"""`_rkg_stage` for an arm's state $y = (q, \dot q)$, from the joint accelerations.
 
     The derivative at the stage's point ``z`` is $(\dot q_z, \ddot q)$, with
     $\ddot q$ = ``acceleration`` (n,): the plant gives only that, and no (2n,) vector
-    is assembled for it. The operations are `_rkg_stage`'s, in its order.
+    is assembled for it. The stage's k and the next point go into ``k`` and ``out``
+    (arrays other than the inputs). The operations are `_rkg_stage`'s, in its order.
     """
     size = y.size
     n = acceleration.size
-    k = np.empty(size)
-    out = np.empty(size)
     for i in range(size):
         ki = h * (z[n + i] if i < n else acceleration[i - n])
         k[i] = ki
@@ -589,7 +595,6 @@ def _rkg_arm_stage(
             out[i] = y[i] + _GILL_A * k_last[i] + _GILL_B * ki
         else:
             out[i] = y[i] - _R2 * k_last[i] + _GILL_C * ki
-    return k, out
 
 
 def _rkg_arm_last(
@@ -600,15 +605,14 @@ def _rkg_arm_last(
     z: np.ndarray,
     acceleration: np.ndarray,
     h: float,
-) -> np.ndarray:
+    out: np.ndarray,
+) -> None:
     """`_rkg_last` for an arm's state, from the last stage's point and accelerations."""
     size = y.size
     n = acceleration.size
-    out = np.empty(size)
     for i in range(size):
         k4 = h * (z[n + i] if i < n else acceleration[i - n])
         out[i] = y[i] + (k1[i] + _GILL_D * k2[i] + _GILL_E * k3[i] + k4) / 6.0
-    return out
 
 
 def _flat_contact_torque(
@@ -625,7 +629,8 @@ def _flat_contact_torque(
     inner_damping: float,
     friction: float,
     slip_speed: float,
-) -> np.ndarray:
+    out: np.ndarray,
+) -> None:
     r"""The joint torques $\tau + J_v^T f$ with a flat object's force f on the tool point.
 
     The law is `cmffc.world.surfaces.Plane.force`'s (Eq. 12 along the plane's outward
@@ -634,11 +639,10 @@ def _flat_contact_torque(
     frame, ``jacobian`` 6×n): depth $\delta$ = ``level`` − n·p [m], force
     $K_m\delta - B_m n\cdot v$ (below a top layer ``layer`` [m] thick,
     $K_m t + K_2(\delta - t) - B_2 n\cdot v$; ``layer`` = inf for one material), none
-    where it is not > 0. Returns a new (n,) array [N·m]; ``tau`` itself where there is no
-    contact force.
+    where it is not > 0. The torques [N·m] go into ``out`` (n,); ``tau``'s where there is
+    no contact force.
     """
     n = tau.size
-    out = np.empty(n)
     v0 = v1 = v2 = 0.0
     for j in range(n):
         out[j] = tau[j]
@@ -648,14 +652,14 @@ def _flat_contact_torque(
     n0, n1, n2 = normal[0], normal[1], normal[2]
     depth = level - (n0 * position[0] + n1 * position[1] + n2 * position[2])
     if depth <= 0.0:
-        return out
+        return
     along = n0 * v0 + n1 * v1 + n2 * v2
     if depth > layer:
         force = stiffness * layer + inner_stiffness * (depth - layer) + inner_damping * -along
     else:
         force = stiffness * depth + damping * -along
     if not force > 0.0:  # pulling (or NaN): no contact force, as Plane.force gives None
-        return out
+        return
     f0, f1, f2 = force * n0, force * n1, force * n2
     if friction > 0.0:
         s0, s1, s2 = v0 - along * n0, v1 - along * n1, v2 - along * n2
@@ -664,7 +668,6 @@ def _flat_contact_torque(
         f0, f1, f2 = f0 - scale * s0, f1 - scale * s1, f2 - scale * s2
     for j in range(n):
         out[j] = tau[j] + (f0 * jacobian[0, j] + f1 * jacobian[1, j] + f2 * jacobian[2, j])
-    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -814,12 +817,12 @@ def _warm(name: str, kernel: Any) -> None:
     elif name == "rkg_last":
         kernel(six, six, six, six, six, 0.001)
     elif name == "rkg_arm_stage":
-        kernel(six, six, six, three, 0.001, 1)
+        kernel(six, six, six, three, 0.001, 1, *_outputs(6, 6))
     elif name == "rkg_arm_last":
-        kernel(six, six, six, six, six, three, 0.001)
+        kernel(six, six, six, six, six, three, 0.001, np.empty(6))
     else:  # flat_contact_torque
         kernel(square, six, three, six, np.array([0.0, 0.0, 1.0]), 0.0, 1.0, 0.0, math.inf,
-               1.0, 0.0, 0.0, 1e-3)  # fmt: skip
+               1.0, 0.0, 0.0, 1e-3, np.empty(6))  # fmt: skip
 
 
 def active(name: str) -> Any | None:

@@ -400,20 +400,21 @@ class Robot:
         self,
         q: np.ndarray,
         qd: np.ndarray,
-        torques: Callable[..., np.ndarray],
+        torques: Callable[..., None],
         arguments: tuple[Any, ...],
+        total: np.ndarray,
     ) -> np.ndarray:
-        """q̈ [rad/s²] under the joint torques [N·m] ``torques(jacobian, qd, point, *arguments)``.
+        """q̈ [rad/s²] under the joint torques [N·m] that ``torques`` writes into ``total``.
 
         The simulator's hot path on a flat object: one kinematic pass gives the tool
         Jacobian (6×n, base frame) and the tool point [m] (valid during the call only),
-        from which ``torques`` makes the total driving torques (the servo's and the
-        contact force's); friction is added as in `forward_dynamics()`; no argument
-        checks. The result is for the caller to use at once: the next call may reuse it.
+        from which ``torques(jacobian, qd, point, *arguments, total)`` makes the total
+        driving torques (the servo's and the contact force's) in ``total`` (n,);
+        friction is added as in `forward_dynamics()`; no argument checks.
         """
         data = self.data
         jacobian = pin.computeFrameJacobian(self.model, data, q, self._fid, _LWA)
-        total = torques(jacobian, qd, self._placement(data).translation, *arguments)
+        torques(jacobian, qd, self._placement(data).translation, *arguments, total)
         if self.friction is not None:
             total = total + self.friction.torque(qd)
         result: np.ndarray = pin.aba(self.model, data, q, qd, total)

@@ -79,6 +79,7 @@ class Plant:
         # a flat object's contact law as numbers, for the compiled kernel (Plane's own
         # law only: a subclass may change it)
         self._flat: tuple[Any, ...] | None = None
+        self._scratch: tuple[np.ndarray, ...] | None = None  # the compiled step's buffers
         if type(plane) is Plane:
             layer = plane.layer_depth
             self._flat = (
@@ -97,18 +98,23 @@ class Plant:
             assert last is not None  # one backend gives all three
             assert torque is not None
             n, dynamics, arguments = self.n, self.robot.forward_dynamics_at_tool, (tau, *flat)
+            if self._scratch is None:  # the stages' k and points, and the torques: reused
+                self._scratch = (*(np.empty(2 * n) for _ in range(5)), np.empty(n))
+            k1, k2, k3, za, zb, total = self._scratch
 
             def qdd(z: np.ndarray) -> np.ndarray:
                 # derivative()'s second half: two Pinocchio calls (the tool Jacobian with
                 # the tool point, then ABA) and the kernel for the contact force's torques
                 # between them, with the tool's velocity taken as J q̇ (no second pass)
-                return dynamics(z[:n], z[n:], torque, arguments)
+                return dynamics(z[:n], z[n:], torque, arguments, total)
 
             for _ in range(steps):
-                k1, z = stage(y, y, y, qdd(y), h, 1)
-                k2, z = stage(y, k1, z, qdd(z), h, 2)
-                k3, z = stage(y, k2, z, qdd(z), h, 3)
-                y = last(y, k1, k2, k3, z, qdd(z), h)
+                stage(y, y, y, qdd(y), h, 1, k1, za)
+                stage(y, k1, za, qdd(za), h, 2, k2, zb)
+                stage(y, k2, zb, qdd(zb), h, 3, k3, za)
+                y_next = np.empty(2 * n)  # the new state: the caller keeps it
+                last(y, k1, k2, k3, za, qdd(za), h, y_next)
+                y = y_next
             return y
         for _ in range(steps):
             y = rkg_step(lambda z: self.derivative(z, tau), y, h)
