@@ -127,8 +127,17 @@ def test_cartesian_command_matches_the_numpy_step(how, rotated, rng, backend_res
 
 @pytest.mark.parametrize("how", _implementations())
 def test_jacobian_inverse_and_inertia_diagonal(how, rng, backend_restored) -> None:
-    invert, diagonal = _kernel("jacobian_inverse", how), _kernel("inertia_diagonal", how)
-    both = _kernel("inverse_and_diagonal", how)
+    invert_into, both_into = _kernel("jacobian_inverse", how), _kernel("inverse_and_diagonal", how)
+    diagonal = _returning(_kernel("inertia_diagonal", how), 6)
+
+    def invert(jacobian):
+        inverse = np.empty((6, 6))
+        return inverse, invert_into(jacobian, inverse)
+
+    def both(jacobian, inertia):
+        inverse, out = np.empty((6, 6)), np.empty(6)
+        return inverse, both_into(jacobian, inertia, inverse, out), out
+
     for _ in range(100):
         jacobian = rng.normal(size=(6, 6))
         m = rng.normal(size=(6, 6))
@@ -139,7 +148,7 @@ def test_jacobian_inverse_and_inertia_diagonal(how, rng, backend_restored) -> No
         assert_close(inverse, want, 1e-14 * np.linalg.cond(jacobian), f"{how}: inverse")
         assert measure == pytest.approx(1.0 / np.linalg.norm(want), rel=1e-12)
         mx = want.T @ inertia @ want
-        assert_close(diagonal(want, inertia), np.diag(mx), 1e-12, f"{how}: Mx diagonal")
+        assert_close(diagonal(want, inertia)[0], np.diag(mx), 1e-12, f"{how}: Mx diagonal")
         both_inverse, both_measure, both_diagonal = both(np.asfortranarray(jacobian), inertia)
         assert_close(both_inverse, want, 1e-14 * np.linalg.cond(jacobian), f"{how}: fused")
         assert both_measure == pytest.approx(measure, rel=1e-12)

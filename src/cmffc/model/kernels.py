@@ -238,17 +238,17 @@ def _cartesian_command(
         acceleration[i] = (velocity[i] - last_velocity[i]) / dt
 
 
-def _jacobian_inverse(jacobian: np.ndarray) -> tuple[np.ndarray, float]:
-    r"""$J^{-1}$ of a square Jacobian and the singularity measure $1/\lVert J^{-1}\rVert_F$.
+def _jacobian_inverse(jacobian: np.ndarray, inv: np.ndarray) -> float:
+    r"""$J^{-1}$ of a square Jacobian into ``inv``; returns the measure $1/\lVert J^{-1}\rVert_F$.
 
     Gauss-Jordan elimination with partial pivoting. The measure is 0.0 where J is exactly
     singular or the inverse overflows (the inverse is then meaningless).
     """
     n = jacobian.shape[0]
     m = jacobian.copy()
-    inv = np.zeros((n, n))
     for i in range(n):
-        inv[i, i] = 1.0
+        for j in range(n):
+            inv[i, j] = 1.0 if i == j else 0.0
     for c in range(n):
         p = c
         best = abs(m[c, c])
@@ -256,7 +256,7 @@ def _jacobian_inverse(jacobian: np.ndarray) -> tuple[np.ndarray, float]:
             if abs(m[r, c]) > best:
                 best, p = abs(m[r, c]), r
         if best == 0.0:
-            return inv, 0.0
+            return 0.0
         if p != c:
             for j in range(n):
                 m[c, j], m[p, j] = m[p, j], m[c, j]
@@ -277,17 +277,16 @@ def _jacobian_inverse(jacobian: np.ndarray) -> tuple[np.ndarray, float]:
         for j in range(n):
             total += inv[i, j] * inv[i, j]
     if not (total > 0.0 and total < math.inf):
-        return inv, 0.0
-    return inv, 1.0 / math.sqrt(total)
+        return 0.0
+    return 1.0 / math.sqrt(total)
 
 
-def _inertia_diagonal(j_inv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+def _inertia_diagonal(j_inv: np.ndarray, inertia: np.ndarray, out: np.ndarray) -> None:
     r"""The diagonal of $M_x = J^{-T} M J^{-1}$ [kg; kg·m²] from $J^{-1}$ (n×6) and M (n×n).
 
-    $M_{xi} = c_i^T M c_i$ with $c_i$ the i-th column of $J^{-1}$.
+    $M_{xi} = c_i^T M c_i$ with $c_i$ the i-th column of $J^{-1}$; into ``out`` (6,).
     """
     n, cols = j_inv.shape
-    out = np.empty(cols)
     for i in range(cols):
         total = 0.0
         for r in range(n):
@@ -296,15 +295,15 @@ def _inertia_diagonal(j_inv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
                 row += inertia[r, j] * j_inv[j, i]
             total += j_inv[r, i] * row
         out[i] = total
-    return out
 
 
 def _inverse_and_diagonal(
-    jacobian: np.ndarray, inertia: np.ndarray
-) -> tuple[np.ndarray, float, np.ndarray]:
-    """`_jacobian_inverse` and `_inertia_diagonal` in one call: (J⁻¹, measure, diag Mx)."""
-    inv, measure = _jacobian_inverse(jacobian)
-    return inv, measure, _inertia_diagonal(inv, inertia)
+    jacobian: np.ndarray, inertia: np.ndarray, inv: np.ndarray, diagonal: np.ndarray
+) -> float:
+    """`_jacobian_inverse` and `_inertia_diagonal` in one call (into ``inv``, ``diagonal``)."""
+    measure = _jacobian_inverse(jacobian, inv)
+    _inertia_diagonal(inv, inertia, diagonal)
+    return measure
 
 
 def _servo_torque(
@@ -391,10 +390,7 @@ def _servo_torque_inverting(
 
     The caller refuses the torque if the measure (`_jacobian_inverse`'s) is too small.
     """
-    inv, measure = _jacobian_inverse(jacobian)
-    for i in range(6):
-        for j in range(6):
-            j_inv[i, j] = inv[i, j]
+    measure = _jacobian_inverse(jacobian, j_inv)
     _servo_torque(
         ref_position, ref_rotation, ref_velocity, ref_acceleration, pose, jacobian, qd,
         jacobian_dot_qdot, inertia, j_inv, nonlinear, kp, kv, tau,
@@ -784,14 +780,14 @@ def _warm(name: str, kernel: Any) -> None:
             kernel(six, six, six, six, six + 1, six + 1, six, 0.01, rotation, True, three,
                    eye, three, eye, six, *_outputs(6, 3, (3, 3), 6, 6))  # fmt: skip
     elif name == "jacobian_inverse":
-        kernel(square)
-        kernel(frozen_square)  # a state's Jacobian
+        kernel(square, np.empty((6, 6)))
+        kernel(frozen_square, np.empty((6, 6)))  # a state's Jacobian
     elif name == "inverse_and_diagonal":
-        kernel(square, square)
-        kernel(frozen_square, frozen_square)  # a state's Jacobian and inertia
+        kernel(square, square, *_outputs((6, 6), 6))
+        kernel(frozen_square, frozen_square, *_outputs((6, 6), 6))  # a state's J and M
     elif name == "inertia_diagonal":
-        kernel(square, square)
-        kernel(square, frozen_square)  # J^-1 made here, a state's inertia
+        kernel(square, square, np.empty(6))
+        kernel(square, frozen_square, np.empty(6))  # J^-1 made here, a state's inertia
     elif name == "servo_torque":
         kernel(three, eye, six, six, pose, square, six, six, square, square, six, six, six,
                np.empty(6))  # fmt: skip

@@ -57,9 +57,9 @@ def checked_inverse(jacobian: np.ndarray, q: np.ndarray, threshold: float) -> np
     """
     kernel = compiled_kernel("jacobian_inverse")
     if kernel is not None:  # the inverse and its measure in one compiled call
-        j_inv, measure = kernel(jacobian)
-        _check_measure(measure, q, threshold)
-        return j_inv  # type: ignore[no-any-return]
+        out = np.empty(jacobian.shape)
+        _check_measure(kernel(jacobian, out), q, threshold)
+        return out
     j_inv = inverse(jacobian)
     if j_inv is None:
         raise _singular_error(q, 0.0, threshold, "inverting the Jacobian")
@@ -276,14 +276,17 @@ class RobotState:
             if self._jacobian_inverse is None:
                 both = compiled_kernel("inverse_and_diagonal")
                 if both is not None:  # J^-1 (kept for the servo) and the diagonal at once
-                    j_inv, measure, fused = both(self.jacobian, self.inertia)
+                    j_inv, fused = np.empty(self.jacobian.shape), np.empty(6)
+                    measure = both(self.jacobian, self.inertia, j_inv, fused)
                     _check_measure(measure, self.q, self.singular_value_threshold)
                     self._jacobian_inverse = j_inv
-                    return fused  # type: ignore[no-any-return]
+                    return fused
             j_inv = self.jacobian_inverse
             kernel = compiled_kernel("inertia_diagonal")
             if kernel is not None:
-                return kernel(j_inv, self.inertia)  # type: ignore[no-any-return]
+                out = np.empty(6)
+                kernel(j_inv, self.inertia, out)
+                return out
             diagonal: np.ndarray = (j_inv * (self.inertia @ j_inv)).sum(axis=0)
             return diagonal
         return np.diag(self.cartesian_inertia).copy()
