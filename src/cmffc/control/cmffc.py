@@ -271,7 +271,11 @@ class CartesianCmffc(_CmffcBase):
 
     def step(self, sample: Sample) -> Command:
         """The position command for one sample (Eqs. 6, 9, 10)."""
-        wrench = reading(sample, "CartesianCmffc")
+        wrench = sample.wrench
+        # `reading`'s check, its common case inline: a sum of floats is finite only if
+        # every one is
+        if wrench is None or wrench.shape != (6,) or not math.isfinite(sum(wrench.tolist())):
+            wrench = reading(sample, "CartesianCmffc")
         sup = self.supervisor
         before = sup.mode
         # the rate matters only at the switch into force control: not computed once there

@@ -284,6 +284,15 @@ class Guard:
             # the velocity is a difference of the pose: non-finite if any part of it is
             self._report(sample.t, BAD_COMMAND, "the controller's command is not finite")
             return self._emit(self._last.position, self._last.rotation, BAD_COMMAND)
+        lim, dt = self.limits, self.dt
+        if (
+            math.sqrt(linear2) * dt <= lim.max_step
+            and math.sqrt(angular2) * dt <= lim.max_rotation_step
+        ):  # within the limits, `_limited`'s first case inline (the common one)
+            self._last = ref
+            d = self._differences
+            d.position, d.rotation, d.velocity = ref.position, ref.rotation, ref.velocity
+            return command
         return self._limited(sample.t, command, ref, linear2, angular2)
 
     def _limited(

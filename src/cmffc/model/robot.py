@@ -441,7 +441,12 @@ class Robot:
         Called again with the same (q, q̇) — as the controller and the servo do within one
         sample — it returns the same object instead of computing it again.
         """
-        q, qd = self._vec(q, "q"), self._vec(qd, "qd")
+        n = self._n
+        # `_vec`'s check, inline: the common case (float arrays of the right shape) is cheap
+        if not (type(q) is np.ndarray and q.dtype == _FLOAT and q.shape == (n,)):
+            q = self._vec(q, "q")
+        if not (type(qd) is np.ndarray and qd.dtype == _FLOAT and qd.shape == (n,)):
+            qd = self._vec(qd, "qd")
         key = q.tobytes() + qd.tobytes()
         if key == self._state_key and self._state is not None:
             return self._state

@@ -58,6 +58,7 @@ class ResolvedAcceleration:
         posture_kv: float | None = None,
     ) -> None:
         self.robot = robot
+        self._six = robot.n == 6  # the kernels' arm: six joints
         self.kp = positive_gains(kp, 6, "servo kp")
         self.kv = positive_gains(kv, 6, "servo kv")
         self.posture = None if posture is None else np.asarray(posture, dtype=float).copy()
@@ -68,7 +69,7 @@ class ResolvedAcceleration:
 
     def torque(self, ref: CartesianReference, state: RobotState) -> np.ndarray:
         """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
-        kernel = compiled_kernel("servo_torque") if state.q.size == 6 else None
+        kernel = compiled_kernel("servo_torque") if self._six else None
         if kernel is not None:  # the same arithmetic as below, in one compiled call
             torque, j_inv = np.empty(6), state.known_jacobian_inverse
             if j_inv is None:  # the inverse too, in the same call; kept in the state
