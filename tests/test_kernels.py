@@ -427,6 +427,27 @@ def test_along_sphere_is_the_great_circle_then_carried(how, rng, backend_restore
     # through the supervisor: the sphere job's whole run, either backend (above)
 
 
+@pytest.mark.parametrize("how", _implementations())
+def test_line_on_sphere_is_the_strokes_sample_along_the_sphere(how, rng, backend_restored) -> None:
+    from cmffc.control.paths import LinePath
+
+    line = _returning(_kernel("line_on_sphere", how), 3, *_CARRIED)
+    along = _returning(kernels.python_source("along_sphere"), 3, *_CARRIED)
+    path = LinePath(rng.normal(size=3), 0.12, 0.03, 0.4)
+    # every part of the profile: before, the ramp up, the cruise, the ramp down, after
+    for t in (-0.1, 0.0, 0.1, 0.39, 0.4, 2.0, 4.1, 4.35, 4.4, 5.0, *rng.uniform(0, 4.5, 20)):
+        center, start = rng.normal(size=3), rng.normal(size=3)
+        task0, base = pin.exp3(rng.normal(size=3)), pin.exp3(rng.normal(size=3))
+        normal = rng.normal(size=3)
+        shift, velocity, acceleration = path(float(t))
+        want = along(start, center, shift, task0, normal, 7.0, velocity, acceleration, base)
+        got = line(float(t), path.length, path.speed, path.ramp_time, path.direction, start,
+                   center, task0, normal, 7.0, base)  # fmt: skip
+        for name, a, b in zip(("point", "task", "force", "vel", "acc", "rot"), got, want,
+                              strict=True):  # fmt: skip
+            assert_close(a, b, 1e-12, f"{how}: line_on_sphere {name} at t = {t}")
+
+
 def _planes_through(point: np.ndarray, rng: np.random.Generator) -> list[object]:
     """Flat objects through ``point`` (so a pose near it touches): plain, rubbing, layered."""
     from cmffc.world.surfaces import Plane

@@ -46,7 +46,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from cmffc.control.paths import Path, SurfaceJob, _stroke, tool_rotation
+from cmffc.control.paths import LinePath, Path, SurfaceJob, _stroke, tool_rotation
 from cmffc.control.references import Approach414
 from cmffc.control.types import Mode
 from cmffc.exceptions import ConfigError
@@ -225,8 +225,9 @@ class Supervisor:
         It is the object's normal at the first contact, turned along a path or under a
         runtime target on a curved part.
         """
-        out: np.ndarray = self.desired_wrench[:3] / self.desired_force
-        return out
+        fx, fy, fz = self.desired_wrench[:3].tolist()
+        f = self.desired_force
+        return np.array((fx / f, fy / f, fz / f))  # as numpy divides, with fewer calls
 
     def start_reference(self, t: float) -> CartesianReference:
         """The desired pose a controller starts from at ``t`` [s] (after `reset`)."""
@@ -470,23 +471,11 @@ class Supervisor:
                     d.position, self._lean(t) @ d.rotation, d.velocity, d.acceleration
                 ),
             )
-        shift, velocity, acceleration = self.path(t - self.path_start)
         d = rest.desired
         sphere = self.plane if type(self.plane) is Sphere else None  # not a subclass's along
-        fused = compiled_kernel("along_sphere") if sphere is not None else None
-        if sphere is not None and fused is not None:  # Sphere.along and the carrying below
-            base = self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation
-            empty = np.empty
-            position, task, rotation = empty(3), empty((3, 3)), empty((3, 3))
-            vel, acc = empty(6), empty(6)
-            fused(  # the desired force goes straight into the first three of desired_wrench
-                d.position, sphere.center, shift, _EYE3 if self._task0 is None else self._task0,
-                sphere.normal, self.desired_force, velocity, acceleration, base,
-                position, task, self.desired_wrench, vel, acc, rotation,
-            )  # fmt: skip
-            if self._task0 is not None:
-                self.task_rotation = task
-            return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
+        if sphere is not None and compiled_kernel("along_sphere") is not None:
+            return self._along_sphere(t, rest, sphere)
+        shift, velocity, acceleration = self.path(t - self.path_start)
         distance = math.sqrt(float(shift @ shift))  # as np.linalg.norm computes it, cheaper
         if distance > 0.0:  # the displacement, mapped onto the surface from the rest point
             position, turn = self.plane.along(d.position, shift / distance, distance)
@@ -512,6 +501,40 @@ class Supervisor:
         vel, acc = np.zeros(6), np.zeros(6)
         vel[:3], acc[:3] = turn @ velocity, turn @ acceleration  # along the surface
         rotation = turn @ base
+        return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
+
+    def _along_sphere(self, t: float, rest: Phase, sphere: Sphere) -> Phase:
+        """`_along_path` on a sphere in one compiled call: Sphere.along and the carrying.
+
+        A straight stroke (`LinePath`) has its profile made in the same call.
+        """
+        path, d = self.path, rest.desired
+        assert path is not None
+        base = self._lean(t) @ d.rotation if self.tilt != 0.0 else d.rotation
+        task0 = _EYE3 if self._task0 is None else self._task0
+        empty = np.empty
+        position, task, rotation = empty(3), empty((3, 3)), empty((3, 3))
+        vel, acc = empty(6), empty(6)
+        # the desired force goes straight into the first three of desired_wrench
+        if type(path) is LinePath:
+            line = compiled_kernel("line_on_sphere")
+            assert line is not None  # the backend of along_sphere
+            line(
+                t - self.path_start, path.length, path.speed, path.ramp_time, path.direction,
+                d.position, sphere.center, task0, sphere.normal, self.desired_force, base,
+                position, task, self.desired_wrench, vel, acc, rotation,
+            )  # fmt: skip
+        else:
+            shift, velocity, acceleration = path(t - self.path_start)
+            fused = compiled_kernel("along_sphere")
+            assert fused is not None
+            fused(
+                d.position, sphere.center, shift, task0, sphere.normal, self.desired_force,
+                velocity, acceleration, base, position, task, self.desired_wrench, vel, acc,
+                rotation,
+            )  # fmt: skip
+        if self._task0 is not None:
+            self.task_rotation = task
         return Phase(FORCE, rest.selection, CartesianReference(position, rotation, vel, acc))
 
     def _lean(self, t: float) -> np.ndarray:

@@ -15,8 +15,9 @@ here do the same arithmetic in one compiled call each, with numba:
   a simulation runs at every servo step (``servo_torque_inverting``: with its $J^{-1}$);
 * ``great_circle``, ``carried``: a polishing path's sample on a sphere, carried along
   the great circle with the task frame, the desired force and the path's motion
-  (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`), and
-  ``along_sphere``: both in one call, from the path's displacement;
+  (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`),
+  ``along_sphere``: both in one call, from the path's displacement, and
+  ``line_on_sphere``: the same for a straight stroke, its profile included;
 * ``rkg_stage``, ``rkg_last``: the vector arithmetic of a Runge-Kutta-Gill step between
   its four evaluations of the dynamics (`cmffc.sim.plant.rkg_step`), which stay in
   Pinocchio; ``rkg_arm_stage``, ``rkg_arm_last``: the same for an arm's state from its
@@ -516,6 +517,75 @@ def _along_sphere(
              acc, turned)  # fmt: skip
 
 
+def _line_profile(t: float, length: float, speed: float, ramp: float) -> tuple[float, float, float]:
+    """`cmffc.control.paths.LinePath`'s distance [m], speed [m/s] and acceleration [m/s²].
+
+    At ``t`` [s] after the stroke's start: up to ``speed`` over ``ramp`` [s] (∫smoothstep),
+    on at it, and down to rest at ``length`` [m]; its operations, in its order.
+    """
+    total = length / speed + ramp
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t < ramp:
+        r = t / ramp
+        a, b, c = _smooth_ramp(r)
+        return speed * ramp * a, speed * b, speed / ramp * c
+    if t <= total - ramp:
+        return 0.5 * speed * ramp + speed * (t - ramp), speed, 0.0
+    if t < total:
+        r = (total - t) / ramp
+        a, b, c = _smooth_ramp(r)
+        return length - speed * ramp * a, speed * b, -speed / ramp * c
+    return length, 0.0, 0.0
+
+
+def _smooth_ramp(r: float) -> tuple[float, float, float]:
+    """∫smoothstep, smoothstep and its derivative at r in [0, 1] (`paths._ramp`)."""
+    return (
+        r**4 * (2.5 - 3.0 * r + r * r),
+        r**3 * (10.0 - 15.0 * r + 6.0 * r * r),
+        r**2 * (30.0 - 60.0 * r + 30.0 * r * r),
+    )
+
+
+def _line_on_sphere(
+    t: float,
+    length: float,
+    speed: float,
+    ramp: float,
+    direction: np.ndarray,
+    start: np.ndarray,
+    center: np.ndarray,
+    task0: np.ndarray,
+    normal: np.ndarray,
+    force: float,
+    rotation: np.ndarray,
+    point: np.ndarray,
+    task: np.ndarray,
+    wanted: np.ndarray,
+    vel: np.ndarray,
+    acc: np.ndarray,
+    turned: np.ndarray,
+) -> None:
+    """A straight stroke's sample at ``t`` [s] mapped onto a sphere: `_along_sphere` of it.
+
+    The stroke is `cmffc.control.paths.LinePath`'s (``length`` [m], ``speed`` [m/s],
+    ``ramp`` [s], unit ``direction``): its displacement, velocity and acceleration are
+    the profile's distance, speed and acceleration along the direction, made here instead
+    of as three arrays in Python. The other arguments are `_along_sphere`'s.
+    """
+    s, sd, sdd = _line_profile(t, length, speed, ramp)
+    shift = np.empty(3)
+    velocity = np.empty(3)
+    acceleration = np.empty(3)
+    for i in range(3):
+        shift[i] = s * direction[i]
+        velocity[i] = sd * direction[i]
+        acceleration[i] = sdd * direction[i]
+    _along_sphere(start, center, shift, task0, normal, force, velocity, acceleration, rotation,
+                  point, task, wanted, vel, acc, turned)  # fmt: skip
+
+
 #: Gill's coefficients of the Runge-Kutta-Gill step, as `cmffc.sim.plant.rkg_step` forms them
 _R2 = math.sqrt(0.5)
 _GILL_A, _GILL_B, _GILL_C = _R2 - 0.5, 1.0 - _R2, 1.0 + _R2
@@ -680,6 +750,7 @@ _SOURCES = {
     "great_circle": _great_circle,
     "carried": _carried,
     "along_sphere": _along_sphere,
+    "line_on_sphere": _line_on_sphere,
     "rkg_stage": _rkg_stage,
     "rkg_last": _rkg_last,
     "rkg_arm_stage": _rkg_arm_stage,
@@ -744,7 +815,8 @@ def _kernels() -> dict[str, Any]:
         # the kernels call these helpers: compiled, they take their place for good (numba
         # reads a kernel's globals whenever it compiles it for new argument types)
         helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal",
-                   "_great_circle", "_carried", "_servo_torque")  # fmt: skip
+                   "_great_circle", "_carried", "_servo_torque", "_smooth_ramp", "_line_profile",
+                   "_along_sphere")  # fmt: skip
         globals().update({name: jit(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
         for name, kernel in _compiled.items():  # compile (or load from the cache) now
@@ -808,6 +880,10 @@ def _warm(name: str, kernel: Any) -> None:
         for rotation in (eye, frozen_eye):  # a task frame's, or the identity (read-only)
             kernel(three + 1.0, three, three, rotation, three, 1.0, three, three, eye,
                    *_outputs(3, (3, 3), 3, 6, 6, (3, 3)))  # fmt: skip
+    elif name == "line_on_sphere":
+        for rotation in (eye, frozen_eye):  # a task frame's, or the identity (read-only)
+            kernel(0.5, 0.1, 0.02, 0.5, np.array([1.0, 0.0, 0.0]), three + 1.0, three, rotation,
+                   three, 1.0, eye, *_outputs(3, (3, 3), 3, 6, 6, (3, 3)))  # fmt: skip
     elif name == "rkg_stage":
         kernel(six, six, six, 0.001, 1)
     elif name == "rkg_last":
