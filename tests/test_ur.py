@@ -6,6 +6,7 @@ import functools
 import gc
 import itertools
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -562,7 +563,10 @@ def test_ur_rtde_io_is_refused_the_registers_cmffc_holds_and_takes_the_upper_ran
     # (upper); cmffc's program holds 18..24 here, so the lower range is IN_USE
     rtde_io = ur_rtde("rtde_io")
     host = fresh_host()
-    emulator = start_emulator(host, "--wait", "60", "--lockstep", duration=2.0)
+    # a session longer than the test: it is ended by a signal once the registers are
+    # checked (a lock-step session of 2 s had ended, in about 0.2 s, before the second
+    # interface could connect, once cmffc's cycle and plant had become faster)
+    emulator = start_emulator(host, "--wait", "60", "--lockstep", duration=600.0)
     client = subprocess.Popen(
         [*CLI, "ur", "cmffc-critical", "--host", host, "--lockstep", "--stop-after", "5",
          "--registers", "18"],  # ur-rtde's IO interface claims 18..23 in its lower range
@@ -587,6 +591,7 @@ def test_ur_rtde_io_is_refused_the_registers_cmffc_holds_and_takes_the_upper_ran
                 time.sleep(0.2)
         assert upper.setStandardDigitalOut(1, True)
         upper.disconnect()
+        emulator.send_signal(signal.SIGTERM)  # the robot ends the session in order
         out, _ = client.communicate(timeout=600)
     finally:
         emulator.kill()
