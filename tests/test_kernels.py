@@ -353,6 +353,15 @@ for case, changes in [
     ("polish-sphere-panda", {"simulation.duration": 3.5}),
 ]:
     cmffc.build(cmffc.case(case).replace(changes)).run()
+# the emulators' servo, on the reference their commander makes from the corrections
+from cmffc.drivers.cycle import CorrectionLimits
+from cmffc.drivers.emulation import Commander
+built = cmffc.build(cmffc.case("cmffc-critical"))
+q0 = built.q0
+limits = CorrectionLimits(3.0, 0.7, 250.0, 45.0)
+probe = Commander(built.robot.pose(q0), q0, 0.004, limits, "cartesian")
+probe.take((0.1, 0.0, 0.0, 0.0, 0.0, 0.0))
+built.servo.torque(probe.reference(), built.robot.state(q0, 0.0 * q0))
 for name, k in compiled.items():
     for signature in set(k.signatures) - warmed[name]:
         print(name, signature)

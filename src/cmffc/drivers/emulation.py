@@ -8,7 +8,7 @@ from cmffc.drivers.cycle import CorrectionLimits, apply_correction
 from cmffc.model.spatial import CartesianReference, CommandDifferences, JointReference
 from cmffc.world.sensor import SimulatedSensor
 
-__all__ = ["Commander", "RawSensor", "log_columns"]
+__all__ = ["Commander", "RawSensor", "log_columns", "pose_reference"]
 
 
 def log_columns(
@@ -32,6 +32,18 @@ class RawSensor:
         """What the sensor wired into RSI reads of ``wrench`` at ``pose``."""
         del t
         return self.sensor.read(wrench, pose[:3, :3])
+
+
+def pose_reference(pose: np.ndarray, differences: CommandDifferences) -> CartesianReference:
+    """A servo reference at ``pose`` (4x4 [m]), its velocity and acceleration by Eqs. (9)-(10).
+
+    The position and rotation are contiguous copies, not views of the 4x4: the servo's
+    kernel is warmed for those, and a view is another argument type, compiled when first
+    met (seconds on a cold cache, inside a session).
+    """
+    position, rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
+    velocity, acceleration = differences(position, rotation)
+    return CartesianReference(position, rotation, velocity, acceleration)
 
 
 class Commander:
@@ -74,9 +86,7 @@ class Commander:
     def reference(self) -> CartesianReference | JointReference:
         """The servo reference for this cycle."""
         if self.kind == "cartesian":
-            new = apply_correction(self.start, self.offset)
-            velocity, acceleration = self._differences(new[:3, 3], new[:3, :3])
-            return CartesianReference(new[:3, 3], new[:3, :3], velocity, acceleration)
+            return pose_reference(apply_correction(self.start, self.offset), self._differences)
         self.joints = self.q0 + np.radians(self.offset)
         velocity, acceleration = self._differences(self.joints)
         return JointReference(self.joints, velocity, acceleration)

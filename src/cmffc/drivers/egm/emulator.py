@@ -45,6 +45,7 @@ from cmffc.drivers.emulation import Commander, RawSensor, log_columns
 from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.udp import wait_until
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import prepare as prepare_kernels
 from cmffc.model.robot import Robot
 from cmffc.sim.loop import Settings, StopLoop, run_loop
 from cmffc.sim.plant import ServoedArm
@@ -183,6 +184,7 @@ class EgmEmulator:
         """
         st = self.settings
         report = EgmEmulatorReport()
+        prepare_kernels()  # before the first packet: a cold cache compiles for seconds
         period = st.cycle / self.ticks
         arm = ServoedArm(
             self.robot,

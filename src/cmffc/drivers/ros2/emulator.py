@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 
 from cmffc.control.types import Command, Diagnostics, Output, Sample
-from cmffc.drivers.emulation import RawSensor, log_columns
+from cmffc.drivers.emulation import RawSensor, log_columns, pose_reference
 from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.ros2.client import Ros2Topics, joint_order, ros_node
 from cmffc.drivers.udp import wait_until
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import prepare as prepare_kernels
 from cmffc.model.robot import Robot
-from cmffc.model.spatial import CartesianReference, CommandDifferences, JointReference
+from cmffc.model.spatial import CommandDifferences, JointReference
 from cmffc.sim.loop import Settings, StopLoop, run_loop
 from cmffc.sim.plant import ServoedArm
 from cmffc.sim.results import SimulationResult
@@ -156,6 +157,7 @@ class Ros2Emulator:
     def _run(self, node: Any, executor: Any, log_to: Path | None) -> Ros2EmulatorReport:
         st = self.settings
         report = Ros2EmulatorReport()
+        prepare_kernels()  # before the first message: a cold cache compiles for seconds
         period = st.cycle / self.ticks
         arm = ServoedArm(self.robot, self.plane, self.q0, st.cycle, self.servo, self.ticks,
                          local_force=True, command_delay=round(st.command_delay / period),
@@ -334,9 +336,7 @@ class _Session:
         position = e.robot.pose(sample.q)[:3, 3]
         none, ones = np.zeros(6), np.ones(6)
         if self.cartesian:
-            pose = e.robot.pose(self.joints)
-            velocity, acceleration = self.differences(pose[:3, 3], pose[:3, :3])
-            ref = CartesianReference(pose[:3, 3], pose[:3, :3], velocity, acceleration)
+            ref = pose_reference(e.robot.pose(self.joints), self.differences)
             return Command("approach", none, ones, position, cartesian=ref)
         velocity, acceleration = self.differences(self.joints)
         joint = JointReference(self.joints.copy(), velocity, acceleration)

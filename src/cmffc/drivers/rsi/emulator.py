@@ -32,6 +32,7 @@ from cmffc.drivers.rsi.config import RsiConfig
 from cmffc.drivers.rsi.protocol import PacketError, parse_sensor_packet
 from cmffc.drivers.udp import arrival_time, timestamped, wait_until
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import prepare as prepare_kernels
 from cmffc.model.robot import Robot
 from cmffc.model.spatial import (
     rotation_to_abc,
@@ -239,6 +240,7 @@ class RobotEmulator:
         """
         st, robot = self.settings, self.robot
         report = EmulatorReport()
+        prepare_kernels()  # before the first packet: a cold cache compiles for seconds
         period = st.cycle / self.ticks
         arm = ServoedArm(robot, self.plane, self.q0, st.cycle, self.servo, self.ticks,
                          local_force=True, command_delay=round(st.command_delay / period),

@@ -62,7 +62,7 @@ import pinocchio as pin
 
 from cmffc.control.types import Command, Diagnostics, Output, Sample
 from cmffc.drivers.cycle import CorrectionLimits, apply_correction, correction_between
-from cmffc.drivers.emulation import RawSensor, log_columns
+from cmffc.drivers.emulation import RawSensor, log_columns, pose_reference
 from cmffc.drivers.journal import LoopJournal
 from cmffc.drivers.udp import arrival_time, timestamped, wait_until
 from cmffc.drivers.ur import rtde
@@ -74,6 +74,7 @@ from cmffc.drivers.ur.program import (
     Program,
 )
 from cmffc.exceptions import ConfigError
+from cmffc.model.kernels import prepare as prepare_kernels
 from cmffc.model.robot import Robot
 from cmffc.model.spatial import CartesianReference, CommandDifferences
 from cmffc.sim.loop import Settings, StopLoop, run_loop
@@ -562,6 +563,7 @@ class UrEmulator:
         """
         st = self.settings
         report = UrEmulatorReport()
+        prepare_kernels()  # before a client can connect: a cold cache compiles for seconds
         controller = self.controller = _Controller(self, report)
         journal: LoopJournal | None = None
         try:
@@ -834,9 +836,7 @@ class _Session:
         return int(hit)
 
     def _reference(self) -> CartesianReference:
-        target = self.target_pose
-        velocity, acceleration = self.differences(target[:3, 3], target[:3, :3])
-        return CartesianReference(target[:3, 3], target[:3, :3], velocity, acceleration)
+        return pose_reference(self.target_pose, self.differences)
 
     def after_sample(self, k: int) -> None:
         """Stop when the program does or the duration is over; else keep the real clock."""
