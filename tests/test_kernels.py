@@ -21,6 +21,7 @@ from cmffc.control.cmffc import compliance_step
 from cmffc.exceptions import ConfigError, SingularityError
 from cmffc.model import CartesianReference, RobotState, kernels
 from cmffc.model.robots import puma560
+from cmffc.model.spatial import cartesian_error
 from cmffc.model.state import checked_inverse, singularity_measure
 from cmffc.sim.servo import ResolvedAcceleration
 
@@ -249,11 +250,11 @@ def test_a_zero_damping_gives_a_non_finite_offset_not_an_exception(backend_resto
 
 
 @pytest.mark.parametrize("how", _implementations())
-def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> None:
+def test_servo_acceleration_gives_eq8_s_torques_with_m_formed(how, rng, backend_restored) -> None:
     robot = puma560()
     servo = ResolvedAcceleration(robot, kp=[900.0, 800, 700, 600, 500, 400], kv=60.0)
-    kernel = _returning(_kernel("servo_torque", how), 6)
-    inverting = _kernel("servo_torque_inverting", how)
+    kernel = _returning(_kernel("servo_acceleration", how), 6)
+    inverting = _kernel("servo_acceleration_inverting", how)
     twin = puma560()  # a second arm: states of its own (a robot keeps its last state)
     checked = 0
     for q in random_poses(robot, rng, 60):
@@ -269,22 +270,27 @@ def test_servo_torque_matches_the_numpy_servo(how, rng, backend_restored) -> Non
             rng.normal(size=6) * 0.1,
             rng.normal(size=6),
         )
-        kernels.use("python")
-        want = servo.torque(ref, RobotState(*parts, s.gravity))
+        # Eq. (8) as printed: M J^-1 {...} + H + G, with M and H + G formed
+        error = cartesian_error(ref.position, ref.rotation, s.pose)
+        wanted = ref.acceleration + servo.kv * (ref.velocity - s.velocity) + servo.kp * error
+        wanted -= s.jacobian_dot_qdot
+        want = s.inertia @ np.linalg.solve(s.jacobian, wanted) + s.coriolis + s.gravity
+        kernels.use("python")  # the numpy servo, on a state of arrays and on a robot's
+        assert_close(servo.torque(ref, RobotState(*parts, s.gravity)), want, 1e-12, "numpy")
+        assert_close(servo.torque(ref, twin.state(q, qd)), want, 1e-12, "numpy, RNEA")
         fresh = RobotState(*parts, s.gravity)
-        got = kernel(
+        qdd = kernel(
             ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
-            fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.inertia,
-            fresh.jacobian_inverse, fresh.nonlinear, servo.kp, servo.kv,
+            fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.jacobian_inverse,
+            servo.kp, servo.kv,
         )[0]  # fmt: skip
-        assert_close(got, want, 1e-12, f"{how}: servo torque")
-        got, j_inv = np.empty(6), np.empty((6, 6))
+        assert_close(s.inertia @ qdd + s.nonlinear, want, 1e-12, f"{how}: servo")
+        qdd, j_inv = np.empty(6), np.empty((6, 6))
         measure = inverting(
             ref.position, ref.rotation, ref.velocity, ref.acceleration, fresh.pose,
-            fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, fresh.inertia,
-            fresh.nonlinear, servo.kp, servo.kv, got, j_inv,
+            fresh.jacobian, fresh.qd, fresh.jacobian_dot_qdot, servo.kp, servo.kv, qdd, j_inv,
         )  # fmt: skip
-        assert_close(got, want, 1e-12, f"{how}: servo torque with its inverse")
+        assert_close(s.inertia @ qdd + s.nonlinear, want, 1e-12, f"{how}: servo, inverting")
         assert_close(j_inv, fresh.jacobian_inverse, 1e-12, f"{how}: its inverse")
         assert math.isclose(measure, singularity_measure(s.jacobian), rel_tol=1e-9)
         if how == "numba":  # and through the servo itself, with J^-1 known or not

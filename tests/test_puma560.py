@@ -120,6 +120,18 @@ def test_inverse_dynamics_matches_toolbox_rne(friction, rtb_puma, rtb_nofriction
         )
 
 
+def test_a_state_s_servo_torques_match_toolbox_rne_even_with_friction_in_the_arm(
+    robot_friction, rtb_nofriction, states, rng
+):
+    # what a computed-torque servo asks for: M q'' + H + G with armature, never friction
+    for q, qd in states:
+        qdd = rng.uniform(-5.0, 5.0, 6)
+        state = robot_friction.state(q, qd)
+        np.testing.assert_allclose(
+            state.inverse_dynamics(qdd), rtb_nofriction.rne(q, qd, qdd), atol=TOL
+        )
+
+
 def test_friction_torque_matches_toolbox_friction(robot_friction, rtb_puma, states):
     for _, qd in states:
         np.testing.assert_allclose(

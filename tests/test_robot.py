@@ -244,6 +244,33 @@ def test_state_is_computed_once_per_sample_and_again_when_the_state_changes():
     np.testing.assert_array_equal(first.q[0], 0.1)
 
 
+def test_a_state_s_dynamics_are_those_of_its_own_pose_when_asked_after_the_robot_moved_on(
+    any_robot, rng
+):
+    # M, H, G are computed on first use: by then the robot has made other states
+    poses = random_poses(any_robot, rng, 4)
+    speeds = rng.uniform(-2, 2, (4, any_robot.n))
+    states = [any_robot.state(q, qd) for q, qd in zip(poses, speeds, strict=True)]
+    reference = [  # one full dynamics pass each, on a data of its own
+        _all_terms(any_robot, q, qd) for q, qd in zip(poses, speeds, strict=True)
+    ]
+    for state, (m, nle, g) in zip(reversed(states), reversed(reference), strict=True):
+        qdd = rng.uniform(-3, 3, any_robot.n)
+        assert_close(state.inverse_dynamics(qdd), m @ qdd + nle, rel=1e-12, what="RNEA")
+        assert_close(state.inertia, m, rel=1e-12, what="M")
+        assert_close(state.gravity, g, rel=1e-12, what="G")
+        assert_close(state.coriolis, nle - g, rel=1e-10, what="H")
+        assert_close(state.nonlinear, nle, rel=1e-12, what="H + G")
+        for array in (state.inertia, state.gravity, state.coriolis, state.nonlinear):
+            assert not array.flags.writeable  # shared by the sample's callers
+
+
+def _all_terms(robot, q, qd):
+    data = robot.model.createData()
+    pin.computeAllTerms(robot.model, data, q, qd)
+    return data.M.copy(), data.nle.copy(), data.g.copy()
+
+
 def test_state_velocity_is_the_tool_twist(any_robot, rng):
     for q in random_poses(any_robot, rng, 5):
         qd = rng.uniform(-2, 2, any_robot.n)

@@ -11,8 +11,9 @@ here do the same arithmetic in one compiled call each, with numba:
   pivoting, with cmffc's singularity measure $1/\lVert J^{-1}\rVert_F$;
 * ``inertia_diagonal``: the diagonal of $M_x = J^{-T} M J^{-1}$ from $J^{-1}$ and M
   (``inverse_and_diagonal``: both in one call, as the critical damping asks for them);
-* ``servo_torque``: the resolved-acceleration servo of Eq. (8) for a 6-joint arm, which
-  a simulation runs at every servo step (``servo_torque_inverting``: with its $J^{-1}$);
+* ``servo_acceleration``: the joint accelerations of the resolved-acceleration servo of
+  Eq. (8) for a 6-joint arm, which a simulation runs at every servo step (its torques
+  are then one RNEA pass; ``servo_acceleration_inverting``: with its $J^{-1}$);
 * ``great_circle``, ``carried``: a polishing path's sample on a sphere, carried along
   the great circle with the task frame, the desired force and the path's motion
   (`cmffc.world.surfaces.Sphere.along`, `cmffc.control.supervisor.Supervisor`),
@@ -307,7 +308,7 @@ def _inverse_and_diagonal(
     return measure
 
 
-def _servo_torque(
+def _servo_acceleration(
     ref_position: np.ndarray,
     ref_rotation: np.ndarray,
     ref_velocity: np.ndarray,
@@ -316,18 +317,17 @@ def _servo_torque(
     jacobian: np.ndarray,
     qd: np.ndarray,
     jacobian_dot_qdot: np.ndarray,
-    inertia: np.ndarray,
     j_inv: np.ndarray,
-    nonlinear: np.ndarray,
     kp: np.ndarray,
     kv: np.ndarray,
-    tau: np.ndarray,
+    qdd: np.ndarray,
 ) -> None:
-    r"""The resolved-acceleration servo of Eq. (8) for a 6-joint arm [N·m], into ``tau``.
+    r"""The joint accelerations [rad/s²] the resolved-acceleration servo of Eq. (8) asks for.
 
-    $\tau = M J^{-1}\{\ddot x_c + K_v(\dot x_c - \dot x) + K_p e - \dot J\dot q\} + H + G$
+    $\ddot q = J^{-1}\{\ddot x_c + K_v(\dot x_c - \dot x) + K_p e - \dot J\dot q\}$
     with $e$ = (position error [m]; $\log(R_c R^T)$ [rad]) and $\dot x = J\dot q$, all in
-    the base frame.
+    the base frame, for a 6-joint arm, into ``qdd``; the servo's torques are then
+    $M\ddot q + H + G$ (`RobotState.inverse_dynamics`).
 
     Args:
         ref_position: the command's tool point [m], (3,).
@@ -338,12 +338,10 @@ def _servo_torque(
         jacobian: the tool Jacobian J, 6×6, base frame.
         qd: the measured joint velocities [rad/s], (6,).
         jacobian_dot_qdot: $\dot J\dot q$ [m/s²; rad/s²], (6,).
-        inertia: M(q), 6×6 [kg·m²].
         j_inv: $J^{-1}$, 6×6.
-        nonlinear: H(q, q̇) + G(q) [N·m], (6,).
         kp: position gains per axis [1/s²], (6,).
         kv: velocity gains per axis [1/s], (6,).
-        tau: out: the joint torques [N·m], (6,).
+        qdd: out: the joint accelerations [rad/s²], (6,).
     """
     err = np.empty(6)
     for i in range(3):
@@ -358,20 +356,14 @@ def _servo_torque(
         acc[i] = (
             ref_acceleration[i] + kv[i] * (ref_velocity[i] - velocity) + kp[i] * err[i]
         ) - jacobian_dot_qdot[i]
-    joint = np.empty(6)
     for i in range(6):
         total = 0.0
         for j in range(6):
             total += j_inv[i, j] * acc[j]
-        joint[i] = total
-    for i in range(6):
-        total = 0.0
-        for j in range(6):
-            total += inertia[i, j] * joint[j]
-        tau[i] = total + nonlinear[i]
+        qdd[i] = total
 
 
-def _servo_torque_inverting(
+def _servo_acceleration_inverting(
     ref_position: np.ndarray,
     ref_rotation: np.ndarray,
     ref_velocity: np.ndarray,
@@ -380,21 +372,20 @@ def _servo_torque_inverting(
     jacobian: np.ndarray,
     qd: np.ndarray,
     jacobian_dot_qdot: np.ndarray,
-    inertia: np.ndarray,
-    nonlinear: np.ndarray,
     kp: np.ndarray,
     kv: np.ndarray,
-    tau: np.ndarray,
+    qdd: np.ndarray,
     j_inv: np.ndarray,
 ) -> float:
-    """`_servo_torque` with its $J^{-1}$ made here, into ``j_inv`` (6×6); returns its measure.
+    """`_servo_acceleration` with its $J^{-1}$ made here, into ``j_inv``; returns its measure.
 
-    The caller refuses the torque if the measure (`_jacobian_inverse`'s) is too small.
+    The caller refuses the accelerations if the measure (`_jacobian_inverse`'s) is too
+    small.
     """
     measure = _jacobian_inverse(jacobian, j_inv)
-    _servo_torque(
+    _servo_acceleration(
         ref_position, ref_rotation, ref_velocity, ref_acceleration, pose, jacobian, qd,
-        jacobian_dot_qdot, inertia, j_inv, nonlinear, kp, kv, tau,
+        jacobian_dot_qdot, j_inv, kp, kv, qdd,
     )  # fmt: skip
     return measure
 
@@ -745,8 +736,8 @@ _SOURCES = {
     "jacobian_inverse": _jacobian_inverse,
     "inertia_diagonal": _inertia_diagonal,
     "inverse_and_diagonal": _inverse_and_diagonal,
-    "servo_torque": _servo_torque,
-    "servo_torque_inverting": _servo_torque_inverting,
+    "servo_acceleration": _servo_acceleration,
+    "servo_acceleration_inverting": _servo_acceleration_inverting,
     "great_circle": _great_circle,
     "carried": _carried,
     "along_sphere": _along_sphere,
@@ -815,8 +806,8 @@ def _kernels() -> dict[str, Any]:
         # the kernels call these helpers: compiled, they take their place for good (numba
         # reads a kernel's globals whenever it compiles it for new argument types)
         helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal",
-                   "_great_circle", "_carried", "_servo_torque", "_smooth_ramp", "_line_profile",
-                   "_along_sphere")  # fmt: skip
+                   "_great_circle", "_carried", "_servo_acceleration", "_smooth_ramp",
+                   "_line_profile", "_along_sphere")  # fmt: skip
         globals().update({name: jit(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
         for name, kernel in _compiled.items():  # compile (or load from the cache) now
@@ -860,17 +851,15 @@ def _warm(name: str, kernel: Any) -> None:
     elif name == "inertia_diagonal":
         kernel(square, square, np.empty(6))
         kernel(square, frozen_square, np.empty(6))  # J^-1 made here, a state's inertia
-    elif name == "servo_torque":
-        kernel(three, eye, six, six, pose, square, six, six, square, square, six, six, six,
-               np.empty(6))  # fmt: skip
+    elif name == "servo_acceleration":
+        kernel(three, eye, six, six, pose, square, six, six, square, six, six, np.empty(6))
         # the reference is the controller's; the rest a state's, but for its J^-1
         kernel(three, eye, six, six, _frozen(pose), frozen_square, frozen_six, frozen_six,
-               frozen_square, square, frozen_six, six, six, np.empty(6))  # fmt: skip
-    elif name == "servo_torque_inverting":
-        kernel(three, eye, six, six, pose, square, six, six, square, six, six, six,
-               *_outputs(6, (6, 6)))  # fmt: skip
+               square, six, six, np.empty(6))  # fmt: skip
+    elif name == "servo_acceleration_inverting":
+        kernel(three, eye, six, six, pose, square, six, six, six, six, *_outputs(6, (6, 6)))
         kernel(three, eye, six, six, _frozen(pose), frozen_square, frozen_six, frozen_six,
-               frozen_square, frozen_six, six, six, *_outputs(6, (6, 6)))  # fmt: skip
+               six, six, *_outputs(6, (6, 6)))  # fmt: skip
     elif name == "great_circle":
         kernel(three + 1.0, three, np.array([1.0, 0.0, 0.0]), 0.01)
     elif name == "carried":

@@ -436,10 +436,13 @@ class Robot:
         return tau
 
     def state(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> RobotState:
-        """All of a sample's queries at (q, q̇) in one Pinocchio pass; see `RobotState`.
+        """A sample's queries at (q, q̇) from one kinematic pass; see `RobotState`.
 
-        Called again with the same (q, q̇) — as the controller and the servo do within one
-        sample — it returns the same object instead of computing it again.
+        The pass gives the tool pose, Jacobian and J̇q̇; the state asks this robot for
+        M, H and G (`inertia_at`, ...) only if a caller needs them, and a servo's torques
+        come from one recursive Newton-Euler pass (`inverse_dynamics_at`). Called again
+        with the same (q, q̇) — as the controller and the servo do within one sample — it
+        returns the same object instead of computing it again.
         """
         n = self._n
         # `_vec`'s check, inline: the common case (float arrays of the right shape) is cheap
@@ -450,30 +453,50 @@ class Robot:
         key = q.tobytes() + qd.tobytes()
         if key == self._state_key and self._state is not None:
             return self._state
-        model, data = self.model, self.data
-        # computeAllTerms runs kinematics, CRBA, the nonlinear effects, the joint Jacobians
-        # and gravity in one call; its RNEA pass at zero acceleration leaves the bias
-        # accelerations that make J̇q̇ in data.a (the tests check this against J̇ itself).
-        pin.computeAllTerms(model, data, q, qd)
-        pose = pin.updateFramePlacement(model, data, self._fid).homogeneous
-        jdqd = pin.getFrameClassicalAcceleration(model, data, self._fid, _LWA).vector
+        model, data, fid = self.model, self.data, self._fid
+        # the kinematics at (q, q̇, q̈ = 0): the placements, the velocities and the bias
+        # accelerations that make J̇q̇ (the tests check it against J̇ itself); then the
+        # joint Jacobians from those placements. computeAllTerms would add M, H + G and G
+        # (about 2 us for six joints) that a position servo's RNEA does not need.
+        pin.forwardKinematics(model, data, q, qd, self._zero)
+        pin.computeJointJacobians(model, data)
+        pose = pin.updateFramePlacement(model, data, fid).homogeneous
         arrays = (
             q.copy(),
             qd.copy(),
             pose,
-            pin.getFrameJacobian(model, data, self._fid, _LWA),
-            jdqd,
-            data.M.copy(),
-            data.nle.copy(),  # H + G: the state derives H, and the tool twist J q̇, if asked
-            data.g.copy(),
+            pin.getFrameJacobian(model, data, fid, _LWA),
+            pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector,
         )
         # one object is shared by every caller of the sample: read-only (setflags costs
-        # half of the flags attribute's 0.2 us, eight times a sample)
+        # half of the flags attribute's 0.2 us)
         for array in arrays:
             array.setflags(write=False)
-        state = RobotState.from_pass(*arrays, self.singular_value_threshold)
+        state = RobotState.from_pass(*arrays, self, self.singular_value_threshold)
         self._state_key, self._state = key, state
         return state
+
+    # `cmffc.model.state.Dynamics`: what a state asks for on first use (no argument checks;
+    # each computes at the q, q̇ it is given and returns a new array)
+
+    def inertia_at(self, q: np.ndarray) -> np.ndarray:
+        """M(q), n×n, armature included; for `RobotState` (no checks)."""
+        return self._inertia(q)
+
+    def nonlinear_at(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """H(q, q̇) + G(q) [N·m], (n,); for `RobotState` (no checks)."""
+        result: np.ndarray = pin.nonLinearEffects(self.model, self.data, q, qd)
+        return result
+
+    def gravity_at(self, q: np.ndarray) -> np.ndarray:
+        """G(q) [N·m], (n,); for `RobotState` (no checks)."""
+        result: np.ndarray = pin.computeGeneralizedGravity(self.model, self.data, q)
+        return result
+
+    def inverse_dynamics_at(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """M(q) q̈ + H + G [N·m], (n,) by RNEA (armature included); for `RobotState`."""
+        result: np.ndarray = pin.rnea(self.model, self.data, q, qd, qdd)
+        return result
 
     def ik_step(self, q: npt.ArrayLike, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         r"""One Newton step of closed-loop inverse kinematics towards a tool pose.

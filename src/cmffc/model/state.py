@@ -1,13 +1,15 @@
 """A sample's robot quantities at one (q, q̇), and the linear algebra they need.
 
-`RobotState` holds what `cmffc.model.robot.Robot.state()` computes in one Pinocchio
-pass; the Jacobian inverse and the Cartesian inertia $M_x = J^{-T} M J^{-1}$ of
+`RobotState` holds what `cmffc.model.robot.Robot.state()` computes in one kinematic
+Pinocchio pass, and asks the robot for the joint-space dynamics when they are first
+needed; the Jacobian inverse and the Cartesian inertia $M_x = J^{-T} M J^{-1}$ of
 Eqs. (2), (15) and (18) are derived from it on first use, with the singularity check.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
@@ -15,7 +17,13 @@ from cmffc.exceptions import ModelError, SingularityError
 from cmffc.model._linalg import inverse
 from cmffc.model.kernels import active as compiled_kernel
 
-__all__ = ["RobotState", "cartesian_inertia_from", "checked_inverse", "singularity_measure"]
+__all__ = [
+    "Dynamics",
+    "RobotState",
+    "cartesian_inertia_from",
+    "checked_inverse",
+    "singularity_measure",
+]
 
 
 def _singular_error(q: np.ndarray, measure: float, threshold: float, what: str) -> SingularityError:
@@ -113,12 +121,45 @@ def _mx_from_inverse(j_inv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     return result
 
 
+class Dynamics(Protocol):
+    """What a `RobotState` asks the robot that made it for, on first use (at its q, q̇).
+
+    `cmffc.model.robot.Robot` is one. Each method returns a new array and needs no
+    earlier pass: it computes at the (q, q̇) it is given, whatever was computed before.
+    """
+
+    def inertia_at(self, q: np.ndarray) -> np.ndarray:
+        """M(q), n×n [kg·m²], armature included."""
+        ...
+
+    def nonlinear_at(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """H(q, q̇) + G(q) [N·m], (n,)."""
+        ...
+
+    def gravity_at(self, q: np.ndarray) -> np.ndarray:
+        """G(q) [N·m], (n,)."""
+        ...
+
+    def inverse_dynamics_at(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """M(q) q̈ + H(q, q̇) + G(q) [N·m], (n,): no friction, no external wrench."""
+        ...
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
 class RobotState:
-    r"""Every quantity a controller sample needs at one (q, q̇), computed in one pass.
+    r"""Every quantity a controller sample needs at one (q, q̇), computed on demand.
 
     Treat it as read-only: `Robot.state()` hands the same object to every caller in a
-    sample. The tool twist, the Coriolis torques, the Jacobian inverse and the Cartesian
-    inertia are computed from the rest on first use.
+    sample. Its kinematic pass gives the pose, the Jacobian and $\dot J\dot q$; the
+    joint-space dynamics (M, H, G) are computed on first use, by the robot that made
+    the state (a servo that needs only the torques of an acceleration, `inverse_dynamics`,
+    gets them from one recursive Newton-Euler pass without forming M). The tool twist,
+    the Jacobian inverse and the Cartesian inertia are computed from the rest on first
+    use.
 
     Attributes:
         q: joint angles [rad], (n,).
@@ -136,12 +177,13 @@ class RobotState:
 
     __slots__ = (
         "_coriolis",
+        "_gravity",
+        "_inertia",
         "_jacobian_inverse",
         "_mx",
         "_nonlinear",
+        "_source",
         "_velocity",
-        "gravity",
-        "inertia",
         "jacobian",
         "jacobian_dot_qdot",
         "pose",
@@ -165,10 +207,12 @@ class RobotState:
     ) -> None:
         self.q, self.qd, self.pose, self.jacobian = q, qd, pose, jacobian
         self._velocity = velocity
-        self.jacobian_dot_qdot, self.inertia = jacobian_dot_qdot, inertia
+        self.jacobian_dot_qdot = jacobian_dot_qdot
+        self._inertia: np.ndarray | None = inertia
         self._coriolis: np.ndarray | None = coriolis
         self._nonlinear: np.ndarray | None = None
-        self.gravity = gravity
+        self._gravity: np.ndarray | None = gravity
+        self._source: Dynamics | None = None
         self.singular_value_threshold = singular_value_threshold
         self._jacobian_inverse: np.ndarray | None = None
         self._mx: np.ndarray | None = None
@@ -181,22 +225,40 @@ class RobotState:
         pose: np.ndarray,
         jacobian: np.ndarray,
         jacobian_dot_qdot: np.ndarray,
-        inertia: np.ndarray,
-        nonlinear: np.ndarray,
-        gravity: np.ndarray,
+        source: Dynamics,
         singular_value_threshold: float,
     ) -> RobotState:
-        """A state from a dynamics pass's nonlinear effects H + G [N·m] (`Robot.state`).
+        """A state from a kinematic pass (`Robot.state`); ``source`` gives the dynamics.
 
-        H is taken as (H + G) − G when it is first asked for: a servo needs H + G only.
+        M, H and G are asked of ``source`` at (q, q̇) when first needed, and kept.
         """
         state = cls.__new__(cls)
         state.q, state.qd, state.pose, state.jacobian = q, qd, pose, jacobian
-        state.jacobian_dot_qdot, state.inertia, state.gravity = jacobian_dot_qdot, inertia, gravity
-        state._coriolis, state._nonlinear, state._velocity = None, nonlinear, None
+        state.jacobian_dot_qdot, state._source = jacobian_dot_qdot, source
+        state._inertia, state._coriolis, state._nonlinear = None, None, None
+        state._gravity, state._velocity = None, None
         state.singular_value_threshold = singular_value_threshold
         state._jacobian_inverse, state._mx = None, None
         return state
+
+    def _dynamics(self) -> Dynamics:
+        source = self._source
+        assert source is not None  # a state made from arrays has all of M, H, G
+        return source
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """M(q), n×n [kg·m²] (computed on first use where the state came from a robot)."""
+        if self._inertia is None:
+            self._inertia = _frozen(self._dynamics().inertia_at(self.q))
+        return self._inertia
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """G(q) [N·m], (n,) (computed on first use where the state came from a robot)."""
+        if self._gravity is None:
+            self._gravity = _frozen(self._dynamics().gravity_at(self.q))
+        return self._gravity
 
     @property
     def velocity(self) -> np.ndarray:
@@ -211,21 +273,33 @@ class RobotState:
     def coriolis(self) -> np.ndarray:
         """H(q, q̇) [N·m], (n,), gravity excluded (computed on first use)."""
         if self._coriolis is None:
-            assert self._nonlinear is not None  # one of the two is always given
-            coriolis = self._nonlinear - self.gravity
-            coriolis.setflags(write=False)
-            self._coriolis = coriolis
+            self._coriolis = _frozen(self.nonlinear - self.gravity)
         return self._coriolis
 
     @property
     def nonlinear(self) -> np.ndarray:
-        """H + G [N·m], (n,) (computed on first use where H was given)."""
+        """H + G [N·m], (n,) (computed on first use)."""
         if self._nonlinear is None:
-            assert self._coriolis is not None
-            nonlinear = self._coriolis + self.gravity
-            nonlinear.setflags(write=False)
-            self._nonlinear = nonlinear
+            if self._coriolis is not None:  # a state made from arrays
+                self._nonlinear = _frozen(self._coriolis + self.gravity)
+            else:
+                self._nonlinear = _frozen(self._dynamics().nonlinear_at(self.q, self.qd))
         return self._nonlinear
+
+    def inverse_dynamics(self, qdd: np.ndarray) -> np.ndarray:
+        r"""The joint torques $M\ddot q + H + G$ [N·m] that give accelerations ``qdd``.
+
+        No friction and no external wrench: what a computed-torque servo asks for.
+        From the robot that made the state, one recursive Newton-Euler pass (M and H + G
+        are not formed); else from the state's arrays.
+
+        Args:
+            qdd: joint accelerations [rad/s²], (n,).
+        """
+        if self._source is not None:
+            return self._source.inverse_dynamics_at(self.q, self.qd, qdd)
+        tau: np.ndarray = self.inertia @ qdd + self.nonlinear
+        return tau
 
     @property
     def known_jacobian_inverse(self) -> np.ndarray | None:
@@ -238,7 +312,8 @@ class RobotState:
         Raises:
             SingularityError: ``measure`` is below the threshold (0.0: J is singular).
         """
-        _check_measure(measure, self.q, self.singular_value_threshold)
+        if measure == 0.0 or not measure >= self.singular_value_threshold:
+            _check_measure(measure, self.q, self.singular_value_threshold)  # raises
         self._jacobian_inverse = j_inv
 
     @property

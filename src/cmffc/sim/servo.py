@@ -68,30 +68,35 @@ class ResolvedAcceleration:
         self.posture_kv = float(positive_gains(pkv, 1, "servo posture_kv")[0])
 
     def torque(self, ref: CartesianReference, state: RobotState) -> np.ndarray:
-        """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
-        kernel = compiled_kernel("servo_torque") if self._six else None
+        r"""Joint torques [N·m] that track ``ref`` from the measured ``state``.
+
+        The joint accelerations $\ddot q = J^{-1}\{\dots\}$ of Eq. (8), then
+        $M\ddot q + H + G$ in one recursive Newton-Euler pass
+        (`RobotState.inverse_dynamics`): the same torques as forming M, for less.
+        """
+        kernel = compiled_kernel("servo_acceleration") if self._six else None
         if kernel is not None:  # the same arithmetic as below, in one compiled call
-            torque, j_inv = np.empty(6), state.known_jacobian_inverse
+            qdd, j_inv = np.empty(6), state.known_jacobian_inverse
             if j_inv is None:  # the inverse too, in the same call; kept in the state
-                inverting = compiled_kernel("servo_torque_inverting")
+                inverting = compiled_kernel("servo_acceleration_inverting")
                 j_inv = np.empty((6, 6))
                 measure = inverting(  # type: ignore[misc]
                     ref.position, ref.rotation, ref.velocity, ref.acceleration, state.pose,
-                    state.jacobian, state.qd, state.jacobian_dot_qdot, state.inertia,
-                    state.nonlinear, self.kp, self.kv, torque, j_inv,
+                    state.jacobian, state.qd, state.jacobian_dot_qdot, self.kp, self.kv,
+                    qdd, j_inv,
                 )  # fmt: skip
                 state.adopt_jacobian_inverse(j_inv, measure)  # refused near a singularity
-                return torque
-            kernel(
-                ref.position, ref.rotation, ref.velocity, ref.acceleration, state.pose,
-                state.jacobian, state.qd, state.jacobian_dot_qdot, state.inertia, j_inv,
-                state.nonlinear, self.kp, self.kv, torque,
-            )  # fmt: skip
-            return torque
+            else:
+                kernel(
+                    ref.position, ref.rotation, ref.velocity, ref.acceleration, state.pose,
+                    state.jacobian, state.qd, state.jacobian_dot_qdot, j_inv, self.kp,
+                    self.kv, qdd,
+                )  # fmt: skip
+            return state.inverse_dynamics(qdd)
         err = cartesian_error(ref.position, ref.rotation, state.pose)
         acc = ref.acceleration + self.kv * (ref.velocity - state.velocity) + self.kp * err
         acc -= state.jacobian_dot_qdot
-        tau: np.ndarray = state.inertia @ (state.jacobian_inverse @ acc)
+        tau = state.inverse_dynamics(state.jacobian_inverse @ acc)
         if state.q.size > 6:  # the null space of a redundant arm: hold the posture
             if self.posture is None:
                 self.posture = state.q.copy()
@@ -100,8 +105,6 @@ class ResolvedAcceleration:
             )
             j, j_bar = state.jacobian, state.jacobian_inverse
             tau += wanted - j.T @ (j_bar.T @ wanted)
-        tau += state.coriolis
-        tau += state.gravity
         return tau
 
 
@@ -127,7 +130,7 @@ class ComputedTorque:
     def torque(self, ref: JointReference, state: RobotState) -> np.ndarray:
         """Joint torques [N·m] that track ``ref`` from the measured ``state``."""
         acc = ref.qdd + self.kv * (ref.qd - state.qd) + self.kp * (ref.q - state.q)
-        tau: np.ndarray = state.inertia @ acc + state.coriolis + state.gravity
+        tau: np.ndarray = state.inverse_dynamics(acc)  # M acc + H + G, one RNEA pass
         return tau
 
 
