@@ -804,11 +804,16 @@ def _kernels() -> dict[str, Any]:
         # and the safety guard reports the non-finite command, instead of raising midway
         jit = numba.njit(cache=True, error_model="numpy", nogil=True)
         # the kernels call these helpers: compiled, they take their place for good (numba
-        # reads a kernel's globals whenever it compiles it for new argument types)
+        # reads a kernel's globals whenever it compiles it for new argument types).
+        # Inlined: a call between two compiled functions counts each array argument's
+        # references in and out (measured: `_carried` 154 ns a call, 26 ns inlined; the
+        # sphere's path sample 0.73 us, 0.30 inlined); a cold compile takes about 16 s
+        # instead of about 10, once per installation (cache=True)
         helpers = ("_exp3", "_log3", "_mul3", "_mul3t", "_jacobian_inverse", "_inertia_diagonal",
                    "_great_circle", "_carried", "_servo_acceleration", "_smooth_ramp",
                    "_line_profile", "_along_sphere")  # fmt: skip
-        globals().update({name: jit(globals()[name]) for name in helpers})
+        inline = numba.njit(cache=True, error_model="numpy", nogil=True, inline="always")
+        globals().update({name: inline(globals()[name]) for name in helpers})
         _compiled = {name: jit(source) for name, source in _SOURCES.items()}
         for name, kernel in _compiled.items():  # compile (or load from the cache) now
             _warm(name, kernel)
