@@ -242,9 +242,9 @@ class AdaptiveDamping:
         else:
             st.engaged = True
         if sample.sliding:  # the fit stops when the stroke starts: sliding excites no Km
-            fx, fy, fz = sample.wrench[:3].tolist()
+            w = sample.wrench.tolist()  # (the whole: cheaper than a slice of it)
             nx, ny, nz = sample.normal.tolist()
-            force = fx * nx + fy * ny + fz * nz  # wrench · normal, in plain floats
+            force = w[0] * nx + w[1] * ny + w[2] * nz  # wrench · normal, in plain floats
             st.in_contact = force > self.settings.estimator.force_threshold
         else:
             position, velocity = context.tool_motion()

@@ -174,17 +174,21 @@ class _CmffcBase:
         joint: JointReference | None = None,
     ) -> Command:
         stiffness, viscosity = self.policy.estimates
+        sup = self.supervisor
+        # every field in `Command`'s order: positional, half the cost of keywords (0.5 us)
         return Command(
-            mode=phase.mode,
-            damping=damping,
-            selection=phase.selection,
-            desired_position=phase.desired.position,
-            cartesian=cartesian,
-            joint=joint,
-            desired_force=self.supervisor.desired_force,
-            object_stiffness_estimate=stiffness,
-            object_damping_estimate=viscosity,
-            segment=self.supervisor.segment,
+            phase.mode,  # mode
+            damping,  # damping
+            phase.selection,  # selection
+            phase.desired.position,  # desired_position
+            cartesian,  # cartesian
+            joint,  # joint
+            None,  # torque
+            "",  # status
+            sup.desired_force,  # desired_force
+            stiffness,  # object_stiffness_estimate
+            viscosity,  # object_damping_estimate
+            sup.segment,  # segment
         )
 
     def _damping(self, phase: Phase, sample: Sample, wrench: np.ndarray) -> np.ndarray:

@@ -275,7 +275,9 @@ class Guard:
         """The inner controller's command, step-limited; the last safe one if not finite."""
         command = self.controller.step(sample)
         self._last_command = command
-        self._track_approach(sample.t, force)
+        # `_track_approach`, but for its common case (on from an approach already left)
+        if command.mode == "approach" or self._left_approach != self._left_approach:  # NaN
+            self._track_approach(sample.t, force)
         ref = command.cartesian
         if ref is not None:
             vx, vy, vz, wx, wy, wz = ref.velocity.tolist()

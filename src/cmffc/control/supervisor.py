@@ -225,9 +225,9 @@ class Supervisor:
         It is the object's normal at the first contact, turned along a path or under a
         runtime target on a curved part.
         """
-        fx, fy, fz = self.desired_wrench[:3].tolist()
+        w = self.desired_wrench.tolist()  # (the whole: a slice costs more than three more)
         f = self.desired_force
-        return np.array((fx / f, fy / f, fz / f))  # as numpy divides, with fewer calls
+        return np.array((w[0] / f, w[1] / f, w[2] / f))  # as numpy divides, with fewer calls
 
     def start_reference(self, t: float) -> CartesianReference:
         """The desired pose a controller starts from at ``t`` [s] (after `reset`)."""
@@ -258,13 +258,16 @@ class Supervisor:
         X = x − x_d and its rate (3,), given by a controller that lets the supervisor take
         them over at the switch (``transfer``); see `transferred`.
         """
+        mode = self.mode
+        if mode == FORCE:  # the force mode ends only at a reset: no contact force needed
+            return self._phase(t)
         force = self.contact_force(wrench)
-        if self.mode == APPROACH and force > self.contact_threshold:
+        if mode == APPROACH and force > self.contact_threshold:
             self.contact_time = t
             self.mode = COMPLIANCE
             if not self.compliance_phase:
                 self._enter_force(t, offset, offset_rate, force)
-        elif self.mode == COMPLIANCE and force > self.switch_ratio * self.desired_force:
+        elif mode == COMPLIANCE and force > self.switch_ratio * self.desired_force:
             self._enter_force(t, offset, offset_rate, force)
         return self._phase(t)
 
