@@ -270,16 +270,17 @@ class CriticalDamping:
         """
         out = damping.copy()
         raised = False
-        for i in self.axes:  # usually one axis: plain float arithmetic beats numpy here
-            tilde = critical_damping(
-                float(mx_diagonal[i]),
-                float(stiffness[i]),
-                float(self.object_stiffness[i]),
-                float(self.object_damping[i]),
-                float(force_gain[i]),
-                float(selection[i]),
-                law=self.law,
-            )
+        # usually one axis: plain float arithmetic beats numpy here, and one `tolist` of
+        # each six-vector costs less than a float() of one of its elements
+        mx, kd, kf, s = (
+            mx_diagonal.tolist(),
+            stiffness.tolist(),
+            force_gain.tolist(),
+            selection.tolist(),
+        )
+        km, bm = self.object_stiffness.tolist(), self.object_damping.tolist()
+        for i in self.axes:
+            tilde = critical_damping(mx[i], kd[i], km[i], bm[i], kf[i], s[i], law=self.law)
             if not tilde >= self.floor:
                 tilde, raised = self.floor, True
             out[i] = tilde

@@ -481,7 +481,9 @@ class Robot:
 
     def inertia_at(self, q: np.ndarray) -> np.ndarray:
         """M(q), n×n, armature included; for `RobotState` (no checks)."""
-        return self._inertia(q)
+        # crba returns the matrix by value (a new array: no copy), full and symmetric
+        result: np.ndarray = pin.crba(self.model, self.data, q)
+        return result
 
     def nonlinear_at(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """H(q, q̇) + G(q) [N·m], (n,); for `RobotState` (no checks)."""
@@ -516,7 +518,7 @@ class Robot:
         q = self._vec(q, "q")
         model, data, fid = self.model, self.data, self._fid
         # kinematics only: computeFrameJacobian runs the forward kinematics and places the
-        # tool frame (data.oMf), an eighth of computeAllTerms' cost (robot.state)
+        # tool frame (data.oMf), an eighth of computeAllTerms' cost
         jacobian = pin.computeFrameJacobian(model, data, q, fid, _LWA)
         tool = data.oMf[fid]
         error = np.empty(6)

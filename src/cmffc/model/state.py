@@ -249,9 +249,10 @@ class RobotState:
     @property
     def inertia(self) -> np.ndarray:
         """M(q), n×n [kg·m²] (computed on first use where the state came from a robot)."""
-        if self._inertia is None:
-            self._inertia = _frozen(self._dynamics().inertia_at(self.q))
-        return self._inertia
+        inertia = self._inertia
+        if inertia is None:
+            inertia = self._inertia = _frozen(self._dynamics().inertia_at(self.q))
+        return inertia
 
     @property
     def gravity(self) -> np.ndarray:
@@ -353,7 +354,8 @@ class RobotState:
                 if both is not None:  # J^-1 (kept for the servo) and the diagonal at once
                     j_inv, fused = np.empty(self.jacobian.shape), np.empty(6)
                     measure = both(self.jacobian, self.inertia, j_inv, fused)
-                    _check_measure(measure, self.q, self.singular_value_threshold)
+                    if measure == 0.0 or not measure >= self.singular_value_threshold:
+                        _check_measure(measure, self.q, self.singular_value_threshold)  # raises
                     self._jacobian_inverse = j_inv
                     return fused
             j_inv = self.jacobian_inverse
