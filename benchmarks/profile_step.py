@@ -7,12 +7,13 @@ does) and times, per step, each part of the step on its own: the time inside a p
 minus the time inside the parts it calls (an exclusive time, kept on a stack). Each
 timed call costs the timer itself about 0.3 µs, counted apart as "the timers". The
 parts are the step's layers: the guard, the controller's own arithmetic, the
-supervisor, the damping policy (Eq. 18 and its Cartesian inertia), the robot's
-Pinocchio pass (`Robot.state`: computeAllTerms and the frames), the inverse of the
-inertia, the compliance model's discretisation (Eqs. 19-20) and the differences of
-Eqs. (9)-(10); with the compiled kernels (``--kernels numba``, the default where numba is
-installed) the last two are one compiled call, timed as such, and so are the inverse of J
-and the diagonal of Mx. Not a test.
+supervisor, the damping policy (Eq. 18 and its Cartesian inertia, with M computed
+there on first use), the robot's kinematic Pinocchio pass (`Robot.state`: the
+placements, the Jacobians and the frames), the inverse of J, the compliance model's
+discretisation (Eqs. 19-20) and the differences of Eqs. (9)-(10); with the compiled
+kernels (``--kernels numba``, the default where numba is installed) the last two are one
+compiled call, timed as such, and so are the inverse of J and the diagonal of Mx. Not a
+test.
 """
 
 from __future__ import annotations
