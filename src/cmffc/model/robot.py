@@ -320,8 +320,10 @@ class Robot:
         return self._inertia(q)
 
     def _inertia(self, q: np.ndarray) -> np.ndarray:
-        # Pinocchio's Python crba returns the full symmetric matrix (checked by the tests).
-        return np.array(pin.crba(self.model, self.data, q))
+        # Pinocchio's Python crba returns the full symmetric matrix (checked by the tests),
+        # by value: a new array, no copy needed
+        result: np.ndarray = pin.crba(self.model, self.data, q)
+        return result
 
     def coriolis(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
         """Coriolis and centrifugal torques H(q, q̇) [N·m], (n,); gravity and friction excluded."""
@@ -481,9 +483,7 @@ class Robot:
 
     def inertia_at(self, q: np.ndarray) -> np.ndarray:
         """M(q), n×n, armature included; for `RobotState` (no checks)."""
-        # crba returns the matrix by value (a new array: no copy), full and symmetric
-        result: np.ndarray = pin.crba(self.model, self.data, q)
-        return result
+        return self._inertia(q)
 
     def nonlinear_at(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """H(q, q̇) + G(q) [N·m], (n,); for `RobotState` (no checks)."""

@@ -265,9 +265,7 @@ class RobotState:
     def velocity(self) -> np.ndarray:
         r"""The tool twist $J\dot q$ [m/s; rad/s], (6,) (computed on first use)."""
         if self._velocity is None:
-            velocity = self.jacobian @ self.qd
-            velocity.setflags(write=False)
-            self._velocity = velocity
+            self._velocity = _frozen(self.jacobian @ self.qd)
         return self._velocity
 
     @property
