@@ -15,18 +15,33 @@ is a pure function of its datagrams). Prints the median and tail of the whole ca
 the median of its parts (the parts are timed in a second pass with wrappers, which add
 their own cost). The soak (``benchmarks/soak.py``) measures the same call on a real clock
 with the kernel and the scheduler in it. Not a test.
+
+    python benchmarks/cycle.py --interface rsi --against c675e74 --turns 10
+
+``--against REV`` replays the same recording on a git revision too (a temporary worktree,
+its ``src`` on ``PYTHONPATH``), beside this version: two worker processes, each with its
+version loaded, take turns replay by replay (a replay lasts a fraction of a second), so
+that both see the same state of a machine whose speed changes by half within a minute.
+Each worker checks its own replays against each other (the cycle is a pure function of
+its datagrams) and counts the answers that differ from this version's recording (rounding
+in the sixth decimal of a changed version shows there).
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
+import os
+import pickle
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
@@ -168,11 +183,20 @@ def record(interface: str, cycle_ms: int, seconds: float) -> tuple[list[bytes], 
 
 
 def replay(
-    interface: str, cycle_ms: int, datagrams: list[bytes], answers: list[bytes]
+    interface: str,
+    cycle_ms: int,
+    datagrams: list[bytes],
+    answers: list[bytes],
+    differing: list[int] | None = None,
 ) -> np.ndarray:
-    """Feed the datagrams to a fresh cycle; the time of each call [µs]."""
+    """Feed the datagrams to a fresh cycle; the time of each call [µs].
+
+    An answer that differs from the recorded one stops the benchmark, unless ``differing``
+    is given: then the indices of such answers are appended to it.
+    """
     cycle = make_cycle(interface, cycle_ms / 1000)
     times = np.empty(len(datagrams))
+    sent: list[bytes] = []
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -181,12 +205,89 @@ def replay(
             t0 = time.perf_counter_ns()
             answer = cycle(data)
             times[i] = (time.perf_counter_ns() - t0) * 1e-3
-            if (b"" if answer is None else answer) != answers[i]:
-                raise SystemExit(f"datagram {i}: the replayed answer differs from the recorded one")
+            sent.append(b"" if answer is None else answer)
     finally:
         gc.unfreeze()
         gc.enable()
+    for i, (got, wanted) in enumerate(zip(sent, answers, strict=True)):
+        if got != wanted:
+            if differing is None:
+                raise SystemExit(f"datagram {i}: the replayed answer differs from the recorded one")
+            differing.append(i)
     return times
+
+
+def serve(recording: Path) -> None:
+    """A worker of ``--against``: one replay per line read, its result as a JSON line."""
+    with recording.open("rb") as f:
+        interface, cycle_ms, datagrams, answers, recipes = pickle.load(f)
+    _UR_RECIPES[:] = recipes
+    first: list[bytes] | None = None
+    for _ in sys.stdin:
+        differing: list[int] = []
+        times = replay(interface, cycle_ms, datagrams, answers, differing)
+        # the replays of one version must agree with each other whatever the recording says
+        mine = [answers[i] if i not in differing else b"?" for i in range(len(answers))]
+        consistent = first is None or mine == first
+        first = mine if first is None else first
+        p50, p99 = np.percentile(times, [50, 99])
+        print(json.dumps({"median": p50, "p99": p99, "differing": len(differing),
+                          "consistent": consistent}), flush=True)  # fmt: skip
+
+
+def against(
+    interface: str, cycle_ms: int, datagrams: list[bytes], answers: list[bytes], rev: str,
+    turns: int,
+) -> None:  # fmt: skip
+    """Replays of a revision and of this version in turns, each in its own worker."""
+    root = Path(__file__).resolve().parent.parent
+    scratch = Path(tempfile.mkdtemp())
+    tree, recording = scratch / "tree", scratch / "recording.pickle"
+    with recording.open("wb") as f:
+        pickle.dump((interface, cycle_ms, datagrams, answers, list(_UR_RECIPES)), f)
+    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev],
+                   check=True, capture_output=True)  # fmt: skip
+    versions = {rev[:9]: tree / "src", "this": root / "src"}
+    workers: dict[str, subprocess.Popen[str]] = {}
+    for label, src in versions.items():
+        workers[label] = subprocess.Popen(
+            [sys.executable, __file__, "--serve", str(recording)],
+            env={**os.environ, "PYTHONPATH": str(src)}, stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+    seen: dict[str, list[dict[str, Any]]] = {label: [] for label in workers}
+    try:
+        for _ in range(turns):
+            for label, worker in workers.items():
+                assert worker.stdin is not None
+                assert worker.stdout is not None
+                worker.stdin.write("replay\n")
+                worker.stdin.flush()
+                line = worker.stdout.readline()
+                if not line:
+                    raise SystemExit(f"the worker of {label} stopped (see its error above)")
+                seen[label].append(json.loads(line))
+    finally:
+        for worker in workers.values():
+            if worker.stdin is not None:
+                worker.stdin.close()
+            worker.wait(timeout=60)
+        subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],
+                       check=False, capture_output=True)  # fmt: skip
+    print(f"  {turns} replays each, in turns (medians of the replays' medians and p99s):")
+    for label, results in seen.items():
+        medians = [r["median"] for r in results]
+        name = "this version" if label == "this" else label
+        print(
+            f"    {name:<14} cycle(datagram) median {np.median(medians):.1f} us "
+            f"(replays {min(medians):.1f}-{max(medians):.1f}), "
+            f"p99 {np.median([r['p99'] for r in results]):.1f} us; answers differing from "
+            f"this version's recording: {results[0]['differing']}; replays consistent: "
+            f"{all(r['consistent'] for r in results)}"
+        )
+    ratios = [b["median"] / a["median"] for a, b in zip(*seen.values(), strict=True)]
+    print(f"    ratio this / {rev[:9]}, per turn: median {np.median(ratios):.3f} "
+          f"({min(ratios):.3f}-{max(ratios):.3f})")  # fmt: skip
 
 
 def _timed(owner: Any, name: str, into: dict[str, list[float]], label: str) -> None:
@@ -223,9 +324,17 @@ def main() -> None:
     parser.add_argument("--cycle", type=int, default=4, help="cycle [ms]")
     parser.add_argument("--seconds", type=float, default=10.0, help="session length [s]")
     parser.add_argument("--turns", type=int, default=3, help="replays of the recording")
+    parser.add_argument("--against", metavar="REV", help="a git revision replayed beside")
+    parser.add_argument("--serve", type=Path, help=argparse.SUPPRESS)  # a worker of --against
     args = parser.parse_args()
+    if args.serve is not None:
+        serve(args.serve)
+        return
     datagrams, answers = record(args.interface, args.cycle, args.seconds)
     print(f"{args.interface} at {args.cycle} ms: {len(datagrams)} datagrams recorded")
+    if args.against:
+        against(args.interface, args.cycle, datagrams, answers, args.against, args.turns)
+        return
     runs = [replay(args.interface, args.cycle, datagrams, answers) for _ in range(args.turns)]
     for turn, times in enumerate(runs, 1):
         p50, p99, p999 = np.percentile(times, [50, 99, 99.9])
