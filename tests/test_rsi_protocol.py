@@ -15,6 +15,8 @@ from cmffc.drivers.rsi.config import parse_config
 from cmffc.drivers.rsi.protocol import (
     PacketError,
     ResponseWriter,
+    _layout,
+    _parse_with_expat,
     abc_to_rotation,
     parse_robot_packet,
     parse_sensor_packet,
@@ -126,6 +128,103 @@ def test_hostile_or_malformed_packets_are_rejected_not_crashing(data, match):
 def test_random_bytes_never_raise_anything_but_a_packet_error(data):
     with contextlib.suppress(PacketError):
         parse_robot_packet(data, CONFIG)
+
+
+def _outcome(parse, data, config):
+    """What a parser makes of ``data``: the packet, or that it refused it."""
+    try:
+        return parse(data, config)
+    except PacketError:
+        return "refused"
+
+
+def test_the_layout_pattern_reads_a_robots_packet_itself():
+    # the common case must take the fast path, or the test below compares expat with itself
+    packet = _layout(CONFIG).read(GOOD)
+    assert packet is not None
+    assert packet == _parse_with_expat(GOOD, CONFIG)
+    assert (
+        _layout(parse_config(AXIS)).read(
+            b'<Rob Type="KUKA"><AIPos A1="1" A2="2" A3="3" '
+            b'A4="4" A5="5" A6="6"/><Delay D="0"/>'
+            b"<IPOC>7</IPOC></Rob>"
+        )
+        is not None
+    )
+
+
+plain_number = st.one_of(
+    st.floats(allow_nan=False, allow_infinity=False).map(repr),
+    st.floats(-1e4, 1e4).map("{:.6f}".format),
+    st.integers(-(10**6), 10**6).map(str),
+)
+odd_number = st.sampled_from(
+    ["nan", "inf", "-0", "+1.5", ".5", "5.", "1e999", "1_0", " 1", "1e", "--1", "1.5.2", ""]
+)
+gap = st.sampled_from(["", " ", "\n", "\r\n\t"])
+odd_gap = st.sampled_from(["\x0b", "\x0c", "\xa0", "x"])
+
+
+def _mostly(draw, usual, odd, one_in=40):
+    """``usual``'s value, and ``odd``'s once in ``one_in`` draws or so."""
+    return draw(odd if draw(st.integers(0, one_in - 1)) == 0 else usual)
+
+
+@st.composite
+def packets_of_the_layout(draw):
+    """Packets written as a robot writes them, then varied where a parser may differ."""
+    space = draw(st.sampled_from([" ", "  ", "\t"]))
+    parts = [f'<Rob{space}Type="KUKA">']
+    for name, element in CONFIG.send.items():
+        fields = "".join(
+            f' {a}="{_mostly(draw, plain_number, odd_number)}"' for a in element.attributes
+        )
+        parts.append(f"{_mostly(draw, gap, odd_gap)}<{name}{fields}{_mostly(draw, gap, odd_gap)}/>")
+    ipoc = _mostly(draw, st.sampled_from(["4208163608", "0"]), st.sampled_from([" 12", "-3", "+4"]))
+    parts.append(f"{draw(gap)}<IPOC>{ipoc}</IPOC>{draw(gap)}</Rob>{draw(gap)}")
+    data = "".join(parts).encode("latin-1")
+    # then, in half of them, a byte changed, added or removed somewhere
+    edit = draw(st.integers(0, 5))
+    if edit < 3 and data:
+        at = draw(st.integers(0, len(data) - 1))
+        byte = bytes([draw(st.sampled_from(b' "<>/=&;!?-xX09.\x00\xff'))])
+        data = (
+            data[:at] + byte + data[at + 1 :]
+            if edit == 0
+            else data[:at] + byte + data[at:]
+            if edit == 1
+            else data[:at] + data[at + 1 :]
+        )
+    return data
+
+
+@settings(max_examples=1500, deadline=None)
+@given(packets_of_the_layout())
+def test_the_layout_pattern_and_expat_agree_on_every_packet(data):
+    assert _outcome(parse_robot_packet, data, CONFIG) == _outcome(_parse_with_expat, data, CONFIG)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=400))
+def test_the_layout_pattern_and_expat_agree_on_random_bytes(data):
+    assert _outcome(parse_robot_packet, data, CONFIG) == _outcome(_parse_with_expat, data, CONFIG)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        GOOD.replace(b'Fy="0"', b'Fy="0" Fy="1"'),  # a duplicate attribute: not XML
+        GOOD.replace(b"<Delay", b"<!-- c --><Delay"),
+        GOOD.replace(b'<Delay D="0"/>', b'<Delay D="0"></Delay>'),
+        GOOD.replace(b"<Rob", b'<?xml version="1.0"?><Rob'),
+        GOOD.replace(b'B="90"', b'B="1e999"'),
+        GOOD.replace(b"</Rob>", b"</Rob><Rob/>"),
+        GOOD.replace(b'C="0"', b'C="0&#48;"'),
+    ],
+)
+def test_packets_out_of_the_layouts_shape_are_expats(data):
+    assert _layout(CONFIG).read(data) is None
+    assert _outcome(parse_robot_packet, data, CONFIG) == _outcome(_parse_with_expat, data, CONFIG)
 
 
 angles = st.floats(-179.0, 179.0)

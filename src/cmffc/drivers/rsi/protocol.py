@@ -11,6 +11,7 @@ m and radians.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from xml.parsers import expat
 
@@ -140,19 +141,108 @@ def _refuse_dtd(*args: object) -> int:
     raise PacketError("not acceptable XML: a DTD or an entity declaration (untrusted input)")
 
 
+#: XML's white space (``\s`` of a bytes pattern takes ``\v`` and ``\f`` too; XML does not).
+_S = rb"[ \t\r\n]"
+#: The characters of a decimal number as RSI writes one: digits, signs, a point, an
+#: exponent; no NaN, no inf, no underscores. `float` takes the number from them or refuses
+#: it (then expat reads the packet, and refuses it with its reason). A looser class than
+#: a number's grammar, for speed: the pattern's match takes 2.2 µs, 3.5 with the grammar.
+_NUMBER = rb"([-+.0-9eE]+)"
+#: A name the pattern may hold as it is: one that XML reads as the same name.
+_PLAIN_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*")
+
+
+class _Layout:
+    """The packet the configuration makes, as one anchored pattern: the common case, fast.
+
+    A real robot writes its ``SEND`` elements in the file's order, each attribute in the
+    layout's order, every value a decimal number, under ``<Rob Type="...">`` and with the
+    ``IPOC`` last. A datagram matching that pattern in full is well-formed XML with no DTD,
+    no entity, no comment and no other markup, so what expat would read from it is what the
+    pattern's groups hold: the numbers are taken from them (5 µs instead of expat's 16 µs
+    with its Python callbacks). Anything else (another order, white space inside a value,
+    an element more or less, a text element, a non-finite or overflowing value) does not
+    match, and expat reads it as before, with its checks and its error messages.
+    """
+
+    def __init__(self, config: RsiConfig) -> None:
+        parts = [rb"<Rob" + _S + rb'+Type="[A-Za-z0-9_.:-]*"' + _S + rb"*>"]
+        self.names: list[tuple[str, int]] = []  # each element and its count of numbers
+        self.usable = True
+        for name, element in config.send.items():
+            plain = all(map(_PLAIN_NAME.fullmatch, (name, *element.attributes)))
+            if (
+                element.type in ("STRING", "BOOL")  # values expat skips
+                or not element.attributes  # a text element
+                or not plain
+                or name in ("Rob", "IPOC")
+                or len(set(element.attributes)) < len(element.attributes)  # not XML
+            ):
+                self.usable = False  # packets of such a layout are all expat's
+                break
+            tag = re.escape(name.encode())
+            fields = b"".join(
+                _S + rb"+" + re.escape(a.encode()) + rb'="' + _NUMBER + rb'"'
+                for a in element.attributes
+            )
+            parts.append(_S + rb"*<" + tag + fields + _S + rb"*/>")
+            self.names.append((name, len(element.attributes)))
+        parts.append(_S + rb"*<IPOC>([0-9]+)</IPOC>" + _S + rb"*</Rob>" + _S + rb"*")
+        self.pattern = re.compile(b"".join(parts))
+
+    def read(self, data: bytes) -> RobotPacket | None:
+        """The packet if ``data`` has the layout's shape and finite values, else None."""
+        match = self.pattern.fullmatch(data)
+        if match is None:
+            return None
+        groups = match.groups()
+        try:
+            numbers = tuple(map(float, groups[:-1]))
+        except ValueError:
+            return None  # "1e", "1.5.2", "--1": expat's path names the element
+        if not all(map(math.isfinite, numbers)):
+            return None  # an overflow (1e999): expat's path names the element
+        values: dict[str, tuple[float, ...]] = {}
+        i = 0
+        for name, count in self.names:
+            values[name] = numbers[i : i + count]
+            i += count
+        return RobotPacket(int(groups[-1]), values)
+
+
+def _layout(config: RsiConfig) -> _Layout:
+    """The configuration's `_Layout`, made once (kept in its ``__dict__``: it is frozen)."""
+    layout: _Layout | None = config.__dict__.get("_layout")
+    if layout is None:
+        layout = config.__dict__["_layout"] = _Layout(config)
+    return layout
+
+
 def parse_robot_packet(data: bytes, config: RsiConfig) -> RobotPacket:
     """Parse and check a ``<Rob>`` datagram against the configuration's ``SEND`` layout.
 
-    It runs once per cycle, so it reads the packet with expat's callbacks rather than
-    building a tree (16 µs instead of defusedxml's 180 µs here), with defusedxml's
-    protections for this two-level format: no DTD, no entity declarations, no external
-    entities (an undefined entity is an XML error), at most `MAX_PACKET_BYTES`.
+    It runs once per cycle. A packet in the layout's own shape (as a robot writes it) is
+    read by one anchored pattern (`_Layout`: about 5 µs); any other is read with expat's
+    callbacks rather than a tree (16 µs instead of defusedxml's 180 µs here), with
+    defusedxml's protections for this two-level format: no DTD, no entity declarations,
+    no external entities (an undefined entity is an XML error), at most
+    `MAX_PACKET_BYTES`. The two give the same packet wherever both read one (tested).
 
     Raises:
         PacketError: the datagram is not an acceptable robot packet (see module doc).
     """
     if len(data) > MAX_PACKET_BYTES:
         raise PacketError(f"packet of {len(data)} bytes (at most {MAX_PACKET_BYTES})")
+    layout = _layout(config)
+    if layout.usable:
+        packet = layout.read(data)
+        if packet is not None:
+            return packet
+    return _parse_with_expat(data, config)
+
+
+def _parse_with_expat(data: bytes, config: RsiConfig) -> RobotPacket:
+    """`parse_robot_packet` for any packet: expat's callbacks, every check."""
     reader = _Reader(config)
     parser = expat.ParserCreate()
     parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
