@@ -29,6 +29,7 @@ from cmffc.drivers.rsi.session import (
     correction_between,
     parse_address,
 )
+from cmffc.model.spatial import xyzabc_to_pose
 
 SHIPPED = (resources.files("cmffc.drivers.rsi") / "data" / "cmffc_EthernetConfig.xml").read_text()
 CONFIG = parse_config(SHIPPED, "shipped.xml")
@@ -233,6 +234,16 @@ angles = st.floats(-179.0, 179.0)
 @given(a=angles, b=st.floats(-89.0, 89.0), c=angles)
 def test_kuka_abc_round_trip(a, b, c):
     np.testing.assert_allclose(rotation_to_abc(abc_to_rotation(a, b, c)), (a, b, c), atol=1e-7)
+
+
+@given(
+    xyz=st.tuples(*[st.floats(-3000.0, 3000.0)] * 3), a=angles, b=st.floats(-89.0, 89.0), c=angles
+)
+def test_a_kuka_frame_is_the_transform_of_its_rotation_and_its_point(xyz, a, b, c):
+    pose = xyzabc_to_pose(*xyz, a, b, c)
+    np.testing.assert_allclose(pose[:3, :3], abc_to_rotation(a, b, c), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(pose[:3, 3], np.array(xyz) / 1000.0, rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(pose[3], [0.0, 0.0, 0.0, 1.0])
 
 
 def test_abc_is_rz_ry_rx():

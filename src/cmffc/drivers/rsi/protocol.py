@@ -20,7 +20,7 @@ import numpy as np
 
 from cmffc.drivers.rsi.config import RsiConfig
 from cmffc.exceptions import CmffcError
-from cmffc.model.spatial import abc_to_rotation, rotation_to_abc
+from cmffc.model.spatial import abc_to_rotation, rotation_to_abc, xyzabc_to_pose
 
 __all__ = [
     "MAX_PACKET_BYTES",
@@ -54,11 +54,7 @@ class RobotPacket:
 
     def pose(self, name: str = "RIst") -> np.ndarray:
         """A Cartesian pose element as a 4×4 transform [m]."""
-        x, y, z, a, b, c = self.values[name]
-        pose = np.eye(4)
-        pose[:3, :3] = abc_to_rotation(a, b, c)
-        pose[:3, 3] = (x * 1e-3, y * 1e-3, z * 1e-3)
-        return pose
+        return xyzabc_to_pose(*self.values[name])
 
     def axes(self, name: str = "AIPos") -> np.ndarray:
         """An axis element as joint angles [rad]."""
@@ -313,7 +309,9 @@ class ResponseWriter:
 
     def answer(self, correction: tuple[float, ...] | np.ndarray, ipoc: int) -> bytes:
         """The answer carrying ``correction`` (mm/deg, in the layout's order) and ``ipoc``."""
-        body = self._correction.format(*correction)
+        # Python floats: numpy's float64 formats the same digits in twice the time
+        values = correction.tolist() if isinstance(correction, np.ndarray) else correction
+        body = self._correction.format(*values)
         return f"{self._prefix}{body}<IPOC>{ipoc}</IPOC></Sen>".encode()
 
 
