@@ -221,7 +221,10 @@ def serve(recording: Path) -> None:
     """A worker of ``--against``: one replay per line read, its result as a JSON line."""
     with recording.open("rb") as f:
         interface, cycle_ms, datagrams, answers, recipes = pickle.load(f)
-    _UR_RECIPES[:] = recipes
+    if recipes:
+        from cmffc.drivers.ur.rtde import Recipe
+
+        _UR_RECIPES[:] = [Recipe(*recipe) for recipe in recipes]
     first: list[bytes] | None = None
     for _ in sys.stdin:
         differing: list[int] = []
@@ -244,7 +247,8 @@ def against(
     scratch = Path(tempfile.mkdtemp())
     tree, recording = scratch / "tree", scratch / "recording.pickle"
     with recording.open("wb") as f:
-        pickle.dump((interface, cycle_ms, datagrams, answers, list(_UR_RECIPES)), f)
+        recipes = [(r.id, r.names, r.types) for r in _UR_RECIPES]  # (a struct does not pickle)
+        pickle.dump((interface, cycle_ms, datagrams, answers, recipes), f)
     subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev],
                    check=True, capture_output=True)  # fmt: skip
     versions = {rev[:9]: tree / "src", "this": root / "src"}
