@@ -368,6 +368,15 @@ limits = CorrectionLimits(3.0, 0.7, 250.0, 45.0)
 probe = Commander(built.robot.pose(q0), q0, 0.004, limits, "cartesian")
 probe.take((0.1, 0.0, 0.0, 0.0, 0.0, 0.0))
 built.servo.torque(probe.reference(), built.robot.state(q0, 0.0 * q0))
+# a driver's cycle on the same press: its correction's kernel, on the controller's commands
+import numpy as np
+from cmffc.drivers.cycle import CycleSettings, RobotCycle
+built = cmffc.build(cmffc.case("cmffc-critical"))
+cycle = RobotCycle(built.controller, built.robot, built.q0,
+                   CycleSettings(0.004, "absolute", limits), "cartesian")
+cycle.start(built.q0)
+for k in range(1, 200):
+    cycle.step(0.004 * k, built.q0, None, np.array([0.0, 0.0, -0.05 * k, 0.0, 0.0, 0.0]))
 for name, k in compiled.items():
     for signature in set(k.signatures) - warmed[name]:
         print(name, signature)
@@ -417,6 +426,36 @@ def test_great_circle_and_carried_match_the_numpy_code(how, rng, backend_restore
         assert_close(vel, np.concatenate((turn @ velocity, np.zeros(3))), 1e-12, "velocity")
         assert_close(acc, np.concatenate((turn @ acceleration, np.zeros(3))), 1e-12, "accel")
         assert_close(turned, turn @ base, 1e-12, "orientation")
+
+
+@pytest.mark.parametrize("how", _implementations())
+def test_cartesian_correction_is_correction_to_then_clamp(how, rng, backend_restored) -> None:
+    from cmffc.drivers.cycle import CorrectionLimits, correction_to
+
+    kernel = _kernel("cartesian_correction", how)
+    limits = CorrectionLimits(per_cycle_mm=1.0, per_cycle_deg=0.2, total_mm=8.0, total_deg=3.0)
+    per_cycle, total = (np.array(b) for b in limits.bounds("cartesian"))
+    hits = 0
+    for _ in range(200):
+        start = np.eye(4)
+        start[:3, :3], start[:3, 3] = pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.5
+        # commands near the start, within the limits or past them, from a last correction
+        # near this one or far from it
+        turn = pin.exp3(rng.normal(size=3) * rng.choice([1e-4, 1e-2, 0.05]))
+        rotation = turn @ start[:3, :3]
+        position = start[:3, 3] + rng.normal(size=3) * rng.choice([1e-4, 2e-3, 1e-2])
+        raw = correction_to(start, position, rotation)
+        previous = raw + rng.normal(size=6) * rng.choice([0.0, 0.02, 1.0])
+        wanted, hit = limits.clamp("cartesian", previous, raw)
+        out = np.empty(6)
+        got = kernel(
+            np.ascontiguousarray(start[:3, :3]), np.ascontiguousarray(start[:3, 3]),
+            position, rotation, previous, per_cycle, total, out,
+        )  # fmt: skip
+        assert_close(out, wanted, 1e-12, f"{how}: the clamped correction")
+        assert bool(got) == hit, f"{how}: limit hit {got} != {hit}"
+        hits += hit
+    assert 20 < hits < 180  # both outcomes were drawn
 
 
 @pytest.mark.parametrize("how", _implementations())

@@ -27,6 +27,7 @@ import numpy as np
 from cmffc.control.types import Command, Controller, Sample, TargetTaking
 from cmffc.drivers.udp import ResponseTimes
 from cmffc.exceptions import CmffcError, ConfigError, SingularityError
+from cmffc.model.kernels import active as compiled_kernel
 from cmffc.model.kernels import prepare as prepare_kernels
 from cmffc.model.robot import Robot
 from cmffc.model.spatial import abc_to_rotation, rotation_to_abc
@@ -261,6 +262,10 @@ class RobotCycle:
         self.targets, self.target_sink = targets, target_sink
         self.q0 = np.asarray(q0, dtype=float).copy()
         self.start_pose = robot.pose(self.q0)
+        # the start pose's parts and the limits as the correction's kernel takes them
+        self._start_rotation = np.ascontiguousarray(self.start_pose[:3, :3])
+        self._start_position = np.ascontiguousarray(self.start_pose[:3, 3])
+        self._bounds = tuple(np.array(b) for b in settings.limits.bounds(kind))
         self.n = robot.n
         self.report = self.new_report()
         # the compiled kernels load now, not in the first cycle (whose answer the ~0.5 s
@@ -424,16 +429,31 @@ class RobotCycle:
     def _correction(self, command: Command | None) -> tuple[np.ndarray, bool]:
         """The absolute correction (mm/deg) for ``command`` (None: hold the last one)."""
         previous = self.absolute
-        if command is None:
-            wanted = previous
-        elif self.kind == "cartesian" and command.cartesian is not None:
-            cartesian = command.cartesian
-            wanted = correction_to(self.start_pose, cartesian.position, cartesian.rotation)
-        elif command.joint is not None:
-            wanted = np.degrees(command.joint.q - self.q0)
+        kernel = compiled_kernel("cartesian_correction")
+        if (
+            kernel is not None
+            and command is not None
+            and self.kind == "cartesian"
+            and command.cartesian is not None
+        ):  # the branch below and the clamp, in one compiled call
+            cartesian, absolute = command.cartesian, np.empty(6)
+            per_cycle, total = self._bounds
+            hit = kernel(
+                self._start_rotation, self._start_position,
+                np.ascontiguousarray(cartesian.position), np.ascontiguousarray(cartesian.rotation),
+                previous, per_cycle, total, absolute,
+            )  # fmt: skip
         else:
-            wanted = previous
-        absolute, hit = self.settings.limits.clamp(self.kind, previous, wanted)
+            if command is None:
+                wanted = previous
+            elif self.kind == "cartesian" and command.cartesian is not None:
+                cartesian = command.cartesian
+                wanted = correction_to(self.start_pose, cartesian.position, cartesian.rotation)
+            elif command.joint is not None:
+                wanted = np.degrees(command.joint.q - self.q0)
+            else:
+                wanted = previous
+            absolute, hit = self.settings.limits.clamp(self.kind, previous, wanted)
         self.previous, self.absolute = previous, absolute
         if self.kind == "cartesian":
             if hit or command is None or command.cartesian is None:

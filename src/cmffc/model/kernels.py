@@ -26,6 +26,9 @@ here do the same arithmetic in one compiled call each, with numba:
 * ``flat_contact_torque``: a flat object's contact force on the tool point (Eq. 12 and
   friction, `cmffc.world.surfaces.Plane.force`) mapped to the joints, $\tau + J_v^T f$,
   between the plant's two Pinocchio calls (the tool Jacobian, then ABA).
+* ``cartesian_correction``: a robot driver's Cartesian correction to the commanded pose
+  (mm, KUKA's A, B, C) within its per-cycle and total limits
+  (`cmffc.drivers.cycle.correction_to`, `CorrectionLimits.clamp`), every cycle.
 
 numba is optional (``pip install 'cmffc[fast]'``). Without it, or with the backend set to
 ``"python"``, cmffc runs the numpy code these kernels replace, which stays the reference:
@@ -727,6 +730,53 @@ def _flat_contact_torque(
         out[j] = tau[j] + (f0 * jacobian[0, j] + f1 * jacobian[1, j] + f2 * jacobian[2, j])
 
 
+def _cartesian_correction(
+    start_rotation: np.ndarray,
+    start_position: np.ndarray,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    previous: np.ndarray,
+    per_cycle: np.ndarray,
+    total: np.ndarray,
+    out: np.ndarray,
+) -> bool:
+    """A driver's Cartesian correction to a commanded pose, within its limits.
+
+    `cmffc.drivers.cycle.correction_to` then `CorrectionLimits.clamp` in one call: the
+    correction (mm; KUKA's A, B, C in degrees of $R R_{start}^T$) that takes the start
+    pose (``start_rotation``, ``start_position`` [m]) to the command (``position`` [m],
+    ``rotation``), moved from ``previous`` by at most ``per_cycle`` and kept within
+    ``total`` per component, into ``out``. Returns whether a limit cut a component.
+    """
+    # the three entries of R R_start^T that A, B, C need, and the two more of B's hypot
+    r00 = rotation[0, 0] * start_rotation[0, 0] + rotation[0, 1] * start_rotation[0, 1]
+    r00 += rotation[0, 2] * start_rotation[0, 2]
+    r10 = rotation[1, 0] * start_rotation[0, 0] + rotation[1, 1] * start_rotation[0, 1]
+    r10 += rotation[1, 2] * start_rotation[0, 2]
+    r20 = rotation[2, 0] * start_rotation[0, 0] + rotation[2, 1] * start_rotation[0, 1]
+    r20 += rotation[2, 2] * start_rotation[0, 2]
+    r21 = rotation[2, 0] * start_rotation[1, 0] + rotation[2, 1] * start_rotation[1, 1]
+    r21 += rotation[2, 2] * start_rotation[1, 2]
+    r22 = rotation[2, 0] * start_rotation[2, 0] + rotation[2, 1] * start_rotation[2, 1]
+    r22 += rotation[2, 2] * start_rotation[2, 2]
+    to_radians = math.pi / 180.0  # math.degrees divides by it
+    b = math.atan2(-r20, math.hypot(r00, r10)) / to_radians
+    a = math.atan2(r10, r00) / to_radians
+    c = math.atan2(r21, r22) / to_radians
+    out[0] = (position[0] - start_position[0]) * 1000.0
+    out[1] = (position[1] - start_position[1]) * 1000.0
+    out[2] = (position[2] - start_position[2]) * 1000.0
+    out[3], out[4], out[5] = a, b, c
+    hit = False
+    for i in range(6):
+        p, w, step, limit = previous[i], out[i], per_cycle[i], total[i]
+        value = p + step if w - p > step else (p - step if w - p < -step else w)
+        value = limit if value > limit else (-limit if value < -limit else value)
+        if value != w:
+            out[i], hit = value, True
+    return hit
+
+
 # --------------------------------------------------------------------------------------
 # The switch
 # --------------------------------------------------------------------------------------
@@ -747,6 +797,7 @@ _SOURCES = {
     "rkg_arm_stage": _rkg_arm_stage,
     "rkg_arm_last": _rkg_arm_last,
     "flat_contact_torque": _flat_contact_torque,
+    "cartesian_correction": _cartesian_correction,
 }
 _compiled: dict[str, Any] | None = None
 _chosen: str | None = None
@@ -886,6 +937,11 @@ def _warm(name: str, kernel: Any) -> None:
         kernel(six, six, six, three, 0.001, 1, *_outputs(6, 6))
     elif name == "rkg_arm_last":
         kernel(six, six, six, six, six, three, 0.001, np.empty(6))
+    elif name == "cartesian_correction":
+        # the command's pose is a controller's (writable) or a guard's hold (read-only)
+        for position in (three, _frozen(three)):
+            for rotation in (eye, frozen_eye):
+                kernel(eye, three, position, rotation, six, six + 1.0, six + 1.0, np.empty(6))
     else:  # flat_contact_torque
         kernel(square, six, three, six, np.array([0.0, 0.0, 1.0]), 0.0, 1.0, 0.0, math.inf,
                1.0, 0.0, 0.0, 1e-3, np.empty(6))  # fmt: skip
