@@ -16,6 +16,10 @@ the median of its parts (the parts are timed in a second pass with wrappers, whi
 their own cost). The soak (``benchmarks/soak.py``) measures the same call on a real clock
 with the kernel and the scheduler in it. Not a test.
 
+``--pause MS [--pause-by sleep|spin]`` waits between the calls as a live session waits
+for its next packet (``--pause 1.8`` at a 2-ms cycle): the call then finds its caches as a
+live cycle does, which is what separates a soak's response time from the replay's.
+
     python benchmarks/cycle.py --interface rsi --against c675e74 --turns 10
 
 ``--against REV`` replays the same recording on a git revision too (a temporary worktree,
@@ -188,20 +192,31 @@ def replay(
     datagrams: list[bytes],
     answers: list[bytes],
     differing: list[int] | None = None,
+    pause: float = 0.0,
+    pause_by: str = "sleep",
 ) -> np.ndarray:
     """Feed the datagrams to a fresh cycle; the time of each call [µs].
 
     An answer that differs from the recorded one stops the benchmark, unless ``differing``
-    is given: then the indices of such answers are appended to it.
+    is given: then the indices of such answers are appended to it. ``pause`` [s] between
+    calls, slept or spun in a loop on the clock (``pause_by``), leaves the cycle's caches
+    as a live session's wait for the next packet does.
     """
     cycle = make_cycle(interface, cycle_ms / 1000)
     times = np.empty(len(datagrams))
     sent: list[bytes] = []
+    clock = time.perf_counter
     gc.collect()
     gc.freeze()
     gc.disable()
     try:
         for i, data in enumerate(datagrams):
+            if pause > 0.0 and pause_by == "sleep":
+                time.sleep(pause)
+            elif pause > 0.0:
+                end = clock() + pause
+                while clock() < end:
+                    pass
             t0 = time.perf_counter_ns()
             answer = cycle(data)
             times[i] = (time.perf_counter_ns() - t0) * 1e-3
@@ -329,6 +344,10 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="session length [s]")
     parser.add_argument("--turns", type=int, default=3, help="replays of the recording")
     parser.add_argument("--against", metavar="REV", help="a git revision replayed beside")
+    parser.add_argument(
+        "--pause", type=float, default=0.0, metavar="MS", help="a pause between calls [ms]"
+    )
+    parser.add_argument("--pause-by", choices=["sleep", "spin"], default="sleep")
     parser.add_argument("--serve", type=Path, help=argparse.SUPPRESS)  # a worker of --against
     args = parser.parse_args()
     if args.serve is not None:
@@ -339,7 +358,11 @@ def main() -> None:
     if args.against:
         against(args.interface, args.cycle, datagrams, answers, args.against, args.turns)
         return
-    runs = [replay(args.interface, args.cycle, datagrams, answers) for _ in range(args.turns)]
+    pause = args.pause * 1e-3
+    runs = [
+        replay(args.interface, args.cycle, datagrams, answers, None, pause, args.pause_by)
+        for _ in range(args.turns)
+    ]
     for turn, times in enumerate(runs, 1):
         p50, p99, p999 = np.percentile(times, [50, 99, 99.9])
         print(
