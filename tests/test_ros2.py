@@ -156,10 +156,21 @@ class PlayedArm:
         self.state_pub.publish(state)
         self.sent += 1
 
-    def play(self, duration, until=lambda arm: False, each=lambda arm, k: None):
-        """Publish at ``rate`` on its own clock; each command answers the last state."""
+    def play(self, duration, until=lambda arm: False, each=lambda arm, k: None, client=None):
+        """Publish at ``rate`` on its own clock; each command answers the last state.
+
+        Fails if no node subscribes to the joint states within a minute (twice the
+        client's own wait for a first state), with the ``client`` process's output.
+        """
         k = 0
+        give_up = time.monotonic() + 60.0
         while self.node.count_subscribers("/joint_states") == 0:
+            if time.monotonic() > give_up:
+                said = ""
+                if client is not None:
+                    client.kill()
+                    said = client.communicate(timeout=30)[0]
+                raise AssertionError(f"no node subscribed to /joint_states in 60 s:\n{said}")
             self.executor.spin_once(timeout_sec=0.05)
         while k * (1.0 / self.rate) < duration and not until(self):
             if self.limit is not None and k >= self.limit:
@@ -200,7 +211,7 @@ def test_a_node_written_from_the_ros_docs_is_pressed_to_the_desired_force(tmp_pa
         names, built.q0, lambda q: robot.pose(q)[0, 3] - wall, [-1.0, 0.0, 0.0], 1e3, 100.0
     )
     try:
-        arm.play(5.0)
+        arm.play(5.0, client=client)
     finally:
         arm.close()
     out, _ = client.communicate(timeout=120)
@@ -240,7 +251,7 @@ def test_the_node_says_what_it_does_and_takes_targets_on_its_own_topics(tmp_path
             target.publish(message)
 
     try:
-        arm.play(8.0, each=at)
+        arm.play(8.0, each=at, client=client)
     finally:
         arm.close()
     out, _ = client.communicate(timeout=120)
@@ -274,7 +285,7 @@ def test_a_node_that_stops_publishing_joint_states_ends_the_session(tmp_path, do
     )  # fmt: skip
     arm = PlayedArm(names, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 10.0, states=30)
     try:
-        arm.play(10.0)
+        arm.play(10.0, client=client)
     finally:
         arm.close()
     out, _ = client.communicate(timeout=120)
@@ -294,7 +305,7 @@ def test_a_second_command_publisher_is_reported_and_ends_the_session(tmp_path, d
     arm = PlayedArm(names, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 100.0)
     arm.node.create_publisher(Float64MultiArray, "/forward_position_controller/commands", 10)
     try:
-        arm.play(5.0, until=lambda a: client.poll() is not None)
+        arm.play(5.0, until=lambda a: client.poll() is not None, client=client)
     finally:
         arm.close()
     out, _ = client.communicate(timeout=120)
@@ -311,7 +322,7 @@ def test_joint_states_without_the_model_s_joints_are_refused(tmp_path, domain):
     arm = PlayedArm(renamed, built.q0, lambda q: -1.0, [-1.0, 0.0, 0.0], 0.0, 100.0, states=5)
     done = threading.Event()
     try:
-        arm.play(2.0, until=lambda a: client.poll() is not None or done.is_set())
+        arm.play(2.0, until=lambda a: client.poll() is not None or done.is_set(), client=client)
     finally:
         arm.close()
     out, _ = client.communicate(timeout=120)
