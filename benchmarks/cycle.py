@@ -191,14 +191,14 @@ def replay(
     cycle_ms: int,
     datagrams: list[bytes],
     answers: list[bytes],
-    differing: list[int] | None = None,
+    sent_out: list[bytes] | None = None,
     pause: float = 0.0,
     pause_by: str = "sleep",
 ) -> np.ndarray:
     """Feed the datagrams to a fresh cycle; the time of each call [µs].
 
-    An answer that differs from the recorded one stops the benchmark, unless ``differing``
-    is given: then the indices of such answers are appended to it. ``pause`` [s] between
+    An answer that differs from the recorded one stops the benchmark, unless ``sent_out``
+    is given: then the answers are appended to it for the caller to judge. ``pause`` [s] between
     calls, slept or spun in a loop on the clock (``pause_by``), leaves the cycle's caches
     as a live session's wait for the next packet does.
     """
@@ -224,11 +224,12 @@ def replay(
     finally:
         gc.unfreeze()
         gc.enable()
+    if sent_out is not None:
+        sent_out.extend(sent)
+        return times
     for i, (got, wanted) in enumerate(zip(sent, answers, strict=True)):
         if got != wanted:
-            if differing is None:
-                raise SystemExit(f"datagram {i}: the replayed answer differs from the recorded one")
-            differing.append(i)
+            raise SystemExit(f"datagram {i}: the replayed answer differs from the recorded one")
     return times
 
 
@@ -242,14 +243,14 @@ def serve(recording: Path) -> None:
         _UR_RECIPES[:] = [Recipe(*recipe) for recipe in recipes]
     first: list[bytes] | None = None
     for _ in sys.stdin:
-        differing: list[int] = []
-        times = replay(interface, cycle_ms, datagrams, answers, differing)
+        sent: list[bytes] = []
+        times = replay(interface, cycle_ms, datagrams, answers, sent)
         # the replays of one version must agree with each other whatever the recording says
-        mine = [answers[i] if i not in differing else b"?" for i in range(len(answers))]
-        consistent = first is None or mine == first
-        first = mine if first is None else first
+        consistent = first is None or sent == first
+        first = sent if first is None else first
+        differing = sum(got != wanted for got, wanted in zip(sent, answers, strict=True))
         p50, p99 = np.percentile(times, [50, 99])
-        print(json.dumps({"median": p50, "p99": p99, "differing": len(differing),
+        print(json.dumps({"median": p50, "p99": p99, "differing": differing,
                           "consistent": consistent}), flush=True)  # fmt: skip
 
 
